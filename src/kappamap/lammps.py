@@ -1,0 +1,183 @@
+"""Run the ``lmp`` executable of the ``lammps`` PyPI package and read its log.
+
+The physics lives in the LAMMPS input templates of ``workflow/lammps``; this
+module only builds the command line (every ``-var`` value at full precision),
+runs it and turns a failure into an exception that carries LAMMPS's own
+ERROR line.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+_STAGE = re.compile(r"^kappamap-stage: (\S+)", re.M)
+_LOOP = re.compile(r"^Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", re.M)
+_VERSION = re.compile(r"^LAMMPS \((.+)\)", re.M)
+_ERROR = re.compile(r"^(ERROR.*)$", re.M)
+
+
+class LammpsError(RuntimeError):
+    """LAMMPS exited with an error; the message holds its ERROR line(s)."""
+
+
+def format_value(value: object) -> str:
+    """A ``-var`` value: floats with the shortest repr that round-trips exactly."""
+    if isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+@dataclass(frozen=True)
+class Launcher:
+    """How to start ``lmp``: serial, or on several MPI ranks.
+
+    Attributes
+    ----------
+    lmp : str
+        The LAMMPS executable (``lmp`` from the ``lammps`` PyPI package).
+    ranks : int
+        Number of MPI ranks.
+    mpi : str
+        ``"auto"`` (``srun`` inside a SLURM job, else ``mpirun``), ``"mpirun"``
+        or ``"srun"``; ignored for one rank, which runs ``lmp`` directly.
+    omp_threads : int
+        OpenMP threads per rank with the OPENMP package (``-sf omp``); 0 = off.
+    """
+
+    lmp: str = field(default_factory=lambda: default_lmp())
+    ranks: int = 1
+    mpi: str = "auto"
+    omp_threads: int = 0
+
+    def prefix(self) -> list[str]:
+        """The MPI launcher words that go before ``lmp`` (empty for one rank)."""
+        if self.ranks <= 1:
+            return []
+        mpi = self.mpi
+        if mpi == "auto":
+            mpi = "srun" if os.environ.get("SLURM_JOB_ID") else "mpirun"
+        if mpi == "srun":
+            return ["srun", "--ntasks", str(self.ranks)]
+        if mpi == "mpirun":
+            return [_sibling_or_path("mpirun", self.lmp), "-np", str(self.ranks)]
+        raise ValueError(f"unknown MPI launcher {self.mpi!r}")
+
+    def command(self, script: Path, variables: Mapping[str, object], log: Path) -> list[str]:
+        """Full command line for ``script`` with ``-var`` settings, logging to ``log``."""
+        cmd = [*self.prefix(), self.lmp, "-in", str(script), "-log", str(log),
+               "-screen", "none", "-nocite"]
+        if self.omp_threads > 0:
+            cmd += ["-sf", "omp", "-pk", "omp", str(self.omp_threads)]
+        for name, value in variables.items():
+            cmd += ["-var", name, format_value(value)]
+        return cmd
+
+
+def default_lmp() -> str:
+    """``lmp`` next to the running Python (the venv's), else ``lmp`` from PATH."""
+    candidate = Path(sys.executable).parent / "lmp"
+    return str(candidate) if candidate.exists() else "lmp"
+
+
+def _sibling_or_path(program: str, lmp: str) -> str:
+    """``program`` from the same bin directory as ``lmp`` if present (the venv's MPICH)."""
+    lmp_path = shutil.which(lmp)
+    if lmp_path:
+        sibling = Path(lmp_path).parent / program
+        if sibling.exists():
+            return str(sibling)
+    return program
+
+
+@dataclass(frozen=True)
+class StageTiming:
+    """One ``run`` of a LAMMPS script: its name, steps and loop time [s]."""
+
+    name: str
+    steps: int
+    loop_seconds: float
+    procs: int
+
+
+@dataclass(frozen=True)
+class LammpsRun:
+    """What a finished LAMMPS run reported.
+
+    Attributes
+    ----------
+    version : str
+        LAMMPS version string, e.g. ``22 Jul 2025 - Update 4``.
+    stages : dict of str to StageTiming
+        Timed runs, keyed by the ``kappamap-stage:`` marker printed before them.
+    wall_seconds : float
+        Wall time of the whole process [s].
+    command : list of str
+    """
+
+    version: str
+    stages: dict[str, StageTiming]
+    wall_seconds: float
+    command: list[str] = field(default_factory=list)
+
+    @property
+    def loop_seconds(self) -> float:
+        """Sum of the loop times of the marked stages [s]."""
+        return sum(stage.loop_seconds for stage in self.stages.values())
+
+
+def parse_log(text: str) -> tuple[str, dict[str, StageTiming]]:
+    """Version and per-stage loop timings from a LAMMPS log.
+
+    A stage is the first ``Loop time`` line after a ``kappamap-stage: NAME``
+    line that the input script prints before its ``run``.
+    """
+    match = _VERSION.search(text)
+    version = match.group(1).strip() if match else "unknown"
+    stages: dict[str, StageTiming] = {}
+    markers = [(m.start(), m.group(1)) for m in _STAGE.finditer(text)]
+    loops = [(m.start(), m) for m in _LOOP.finditer(text)]
+    for start, name in markers:
+        following = [m for pos, m in loops if pos > start]
+        if following:
+            m = following[0]
+            stages[name] = StageTiming(name, int(m.group(3)), float(m.group(1)), int(m.group(2)))
+    return version, stages
+
+
+def error_lines(text: str) -> list[str]:
+    """The ``ERROR ...`` lines of a LAMMPS log or output."""
+    return _ERROR.findall(text)
+
+
+def run_lammps(launcher: Launcher, script: Path, variables: Mapping[str, object], log: Path,
+               cwd: Path | None = None) -> LammpsRun:
+    """Run a LAMMPS input script and return what its log reports.
+
+    Raises
+    ------
+    LammpsError
+        If ``lmp`` exits non-zero or prints an ERROR line; the message holds
+        LAMMPS's ERROR line(s) and the command.
+    """
+    cmd = launcher.command(script, variables, log)
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    text = Path(log).read_text() if Path(log).exists() else ""
+    errors = error_lines(text) or error_lines(proc.stdout + proc.stderr)
+    if proc.returncode != 0 or errors:
+        detail = "\n".join(errors) or (proc.stderr.strip()[-2000:] or f"exit code {proc.returncode}")
+        raise LammpsError(f"LAMMPS failed:\n{detail}\ncommand: {shlex.join(cmd)}")
+    version, stages = parse_log(text)
+    return LammpsRun(version=version, stages=stages, wall_seconds=wall, command=cmd)
