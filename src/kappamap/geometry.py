@@ -22,9 +22,9 @@ PAIR_REDUCED_MASS = MASS / 2.0
 # The first term resolves the contact oscillation, the second keeps the explicit
 # dashpot stable when many damped contacts act on one sphere.  Calibrated on
 # ../shared/calibration/lammps-relaxation.md: dt = 0.002 is stable at k_n = 2e5
-# (0.9 sqrt(1/2e5) = 0.0020), and at k_n = 2000, phi = 0.70 dt = 0.01 was silently
+# (0.85 sqrt(1/2e5) = 0.0019), and at k_n = 2000, phi = 0.70 dt = 0.01 was silently
 # unstable while 0.005 (= 2.5 / 500) was fine.
-DT_STIFFNESS = 0.9
+DT_STIFFNESS = 0.85
 DT_DAMPING = 2.5
 
 

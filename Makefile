@@ -1,0 +1,30 @@
+# kappamap quickstart: `make sweep` runs the default sweep, `make test` the test suite.
+# Both create .venv (Python >= 3.11) when it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.kappamap-installed
+
+.PHONY: sweep test venv bench clean-venv
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+sweep: $(STAMP)
+	$(BIN)/snakemake --profile profiles/default
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -ra
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_simulation.py
+	$(BIN)/python bench/bench_analysis.py
+	$(BIN)/python bench/bench_workflow.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,18 @@
+# kappamap: quasi-elastic versus anomalous (dipole-screened) response of 3D
+# amorphous packings to an inflated centre sphere.  See README.md.
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/simulate.smk"
+include: "workflow/rules/analyse.smk"
+include: "workflow/rules/phase_map.smk"
+
+
+rule all:
+    input:
+        "results/phase_map.nc",
+        "results/phase_map_summary.nc",
+        "results/report.html",
+    default_target: True

@@ -1,0 +1,9 @@
+# Default Snakemake profile of kappamap (used when you pass --profile profiles/default;
+# `make sweep` does).
+cores: 2
+keep-going: true
+rerun-incomplete: true
+printshellcmds: true
+show-failed-logs: true
+rerun-triggers: [mtime, params, input, software-env, code]
+latency-wait: 5

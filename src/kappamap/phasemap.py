@@ -1,0 +1,319 @@
+"""The phase map: per-run results combined by their coordinates, and seed ensembles.
+
+Each run's ``result.json`` is self-describing: its parameters (the sweep
+coordinates), the simulation record, the fit and the shell profile.  The map
+is built from those values alone, never from file names.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from . import __version__
+from .fit import fit_profile
+
+DIMS = ("n_atoms", "k_n", "phi", "drag_ratio", "inflation", "seed")
+"""Dimensions of the phase map (sweep coordinates)."""
+ENSEMBLE_DIMS = DIMS[:-1]
+
+RESPONSE_CODES = {"quasi-elastic": 0, "anomalous": 1, "undetermined": 2}
+"""Integer codes of the ``response`` variable (CF flag_values / flag_meanings)."""
+FILL_INT = -1
+
+COORD_ATTRS: dict[str, tuple[str, str]] = {
+    "n_atoms": ("dimensionless", "number of spheres (centre included)"),
+    "k_n": ("lj force / lj length^1.5", "Hertz contact stiffness K_n"),
+    "phi": ("dimensionless", "target packing fraction"),
+    "drag_ratio": ("dimensionless", "drag damping ratio gamma_drag / (2 sqrt(m k_n))"),
+    "inflation": ("percent", "growth of the centre sphere's radius"),
+    "seed": ("dimensionless", "seed of the random starting configuration"),
+}
+
+# name: (path in the result record, units, long_name)
+VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "kappa": (("fit", "kappa"), "1 / lj length", "screening inverse length sqrt(|kappa2|)"),
+    "kappa_err": (("fit", "kappa_err"), "1 / lj length", "standard error of kappa"),
+    "kappa2": (("fit", "kappa2"), "1 / lj length^2", "signed kappa squared (negative: modified Bessel branch)"),
+    "delta_bic": (("fit", "delta_bic"), "dimensionless", "BIC(classical) - BIC(screened)"),
+    "d0": (("fit", "d0"), "lj length", "screened fit at the physical inner radius"),
+    "d0_classical": (("fit", "d0_classical"), "lj length", "classical fit at the physical inner radius"),
+    "chi2_classical": (("fit", "chi2_classical"), "dimensionless", "chi-square of the classical fit"),
+    "chi2_screened": (("fit", "chi2_screened"), "dimensionless", "chi-square of the screened fit"),
+    "n_shells": (("fit", "n_shells"), "dimensionless", "shells used in the fits"),
+    "r_in": (("inflation", "r_in"), "lj length", "radius of the inflated centre sphere"),
+    "r_out": (("derived", "r_out"), "lj length", "wall radius"),
+    "pressure": (("pack", "pressure_wall"), "lj pressure", "wall pressure of the packing before inflation"),
+    "pressure_virial": (("pack", "pressure_virial"), "lj pressure", "pair virial pressure before inflation"),
+    "pressure_after": (("inflation", "pressure_wall"), "lj pressure", "wall pressure after inflation"),
+    "pressure_ratio_deviation": (("pack", "pressure_ratio_deviation"), "dimensionless",
+                                 "virial/wall pressure ratio relative to force balance, minus 1 (packing)"),
+    "contact_number": (("pack", "contact_number"), "dimensionless", "mean contact number Z without rattlers (packing)"),
+    "contact_number_with_rattlers": (("pack", "contact_number_with_rattlers"), "dimensionless",
+                                     "mean contact number Z with rattlers (packing)"),
+    "rattler_fraction": (("pack", "rattler_fraction"), "dimensionless", "fraction of rattlers (packing)"),
+    "contacts_changed": (("inflation", "contacts_changed"), "dimensionless",
+                         "contacts broken plus made by the inflation"),
+    "contacts_broken": (("inflation", "contacts_broken"), "dimensionless", "contacts broken by the inflation"),
+    "contacts_made": (("inflation", "contacts_made"), "dimensionless", "contacts made by the inflation"),
+    "contacts_changed_fraction": (("inflation", "contacts_changed_fraction"), "dimensionless",
+                                  "contacts changed over contacts before inflation"),
+    "contact_damping_ratio": (("derived", "contact_damping_ratio"), "dimensionless",
+                              "contact damping ratio gamma_n sqrt(m_eff / k_n) / 2 (Hertz factor 1)"),
+    "contact_damping_ratio_typical": (("derived", "contact_damping_ratio_typical"), "dimensionless",
+                                      "contact damping ratio at the mean delta R_eff of the packing"),
+    "gamma_drag": (("derived", "gamma_drag"), "lj mass / lj time", "fix viscous coefficient"),
+    "timestep": (("derived", "dt"), "lj time", "time step"),
+    "final_max_force": (("inflation", "final_max_force"), "lj force", "largest force after the re-relaxation"),
+    "pack_final_max_force": (("pack", "final_max_force"), "lj force", "largest force after the packing's relaxation"),
+    "steps": (("inflation", "steps"), "time steps", "steps of the re-relaxation"),
+    "pack_steps": (("pack", "steps"), "time steps", "steps of the packing's relaxation"),
+    "seconds": (("inflation", "lammps_wall_seconds"), "s", "wall time of the inflation's LAMMPS run"),
+    "pack_seconds": (("pack", "lammps_wall_seconds"), "s", "wall time of the packing's LAMMPS run"),
+}
+FLAGS = {
+    "converged": ("converged",),
+    "healthy": ("healthy",),
+}
+
+
+def _get(record: Mapping[str, Any], path: tuple[str, ...]) -> Any:
+    value: Any = record
+    for key in path:
+        if not isinstance(value, Mapping) or key not in value:
+            return None
+        value = value[key]
+    return value
+
+
+def _coordinates(record: Mapping[str, Any]) -> dict[str, Any]:
+    params = record["parameters"]
+    coords = {k: params[k] for k in DIMS if k not in ("inflation",)}
+    coords["inflation"] = record["inflation"]["inflation_percent"]
+    return coords
+
+
+def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
+    """One flat row of the phase map from a run's result record."""
+    row = _coordinates(record)
+    for name, (path, _, _) in VARIABLES.items():
+        value = _get(record, path)
+        row[name] = np.nan if value is None else float(value)
+    for name, path in FLAGS.items():
+        value = _get(record, path)
+        row[name] = FILL_INT if value is None else int(bool(value))
+    response = _get(record, ("fit", "response"))
+    row["response"] = RESPONSE_CODES.get(response, RESPONSE_CODES["undetermined"])
+    row["lammps_version"] = record.get("lammps_version", "unknown")
+    return row
+
+
+def _annotate(ds: xr.Dataset) -> xr.Dataset:
+    for name, (units, long_name) in COORD_ATTRS.items():
+        if name in ds.coords:
+            ds[name].attrs.update(units=units, long_name=long_name)
+    for name, (_, units, long_name) in VARIABLES.items():
+        if name in ds:
+            ds[name].attrs.update(units=units, long_name=long_name)
+    return ds
+
+
+def _flag_variable(values: xr.DataArray, meanings: list[str], long_name: str) -> xr.DataArray:
+    out = values.fillna(FILL_INT).astype(np.int8)
+    out.attrs.update(
+        long_name=long_name, units="dimensionless",
+        flag_values=np.arange(len(meanings), dtype=np.int8), flag_meanings=" ".join(meanings),
+    )
+    out.encoding["_FillValue"] = np.int8(FILL_INT)
+    return out
+
+
+def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, Any] | None = None) -> xr.Dataset:
+    """Combine per-run result records into one Dataset on the sweep coordinates.
+
+    Parameters
+    ----------
+    records : iterable of mapping
+        Result records (``result.json``) of the runs.
+    config : mapping, optional
+        The workflow configuration, stored as a global attribute.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions :data:`DIMS`; points absent from the sweep are NaN (or the
+        fill value -1 for integer flags).
+
+    Raises
+    ------
+    ValueError
+        If two records have the same coordinates.
+    """
+    rows = [record_row(r) for r in records]
+    if not rows:
+        raise ValueError("no run records to combine")
+    table = pd.DataFrame(rows)
+    duplicated = table.duplicated(list(DIMS))
+    if duplicated.any():
+        raise ValueError(f"two records share coordinates: {table.loc[duplicated, list(DIMS)].to_dict('records')[:3]}")
+    versions = sorted(set(table.pop("lammps_version")))
+    ds = xr.Dataset.from_dataframe(table.set_index(list(DIMS)))
+    for name in FLAGS:
+        ds[name] = _flag_variable(ds[name].where(ds[name] >= 0), ["false", "true"], f"run {name}")
+    ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response")
+    _annotate(ds)
+    ds.attrs.update(
+        title="kappamap phase map: quasi-elastic versus anomalous response",
+        kappamap_version=__version__,
+        lammps_version=", ".join(versions),
+        units_system="LAMMPS units lj",
+        conventions="CF-1.8",
+        config=json.dumps(config or {}, sort_keys=True, default=str),
+    )
+    return ds
+
+
+def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int = 3) -> dict[str, np.ndarray]:
+    """Average per-seed shell profiles of one parameter point, shell by shell.
+
+    Parameters
+    ----------
+    profiles : list of mapping
+        Per-seed profiles with equal shell grids: ``r``, ``d_r``, ``d_r_sem``,
+        ``count`` (arrays of shape (n_shells,)).
+    min_seeds_scatter : int
+        With at least this many seeds the standard error comes from the
+        seed-to-seed scatter of the shell means; with fewer it is the pooled
+        within-shell standard error.
+
+    Returns
+    -------
+    dict
+        ``r``, ``d_r`` (count-weighted mean), ``d_r_sem``, ``count`` (summed),
+        ``n_seeds`` and ``sem_method`` (``"seed scatter"`` or ``"pooled"``).
+    """
+    r = np.asarray(profiles[0]["r"], dtype=float)
+    for p in profiles[1:]:
+        if len(p["r"]) != len(r) or not np.allclose(p["r"], r):
+            raise ValueError("profiles of one ensemble must share their shell grid")
+    d = np.array([p["d_r"] for p in profiles], dtype=float)
+    sem = np.array([p["d_r_sem"] for p in profiles], dtype=float)
+    count = np.array([p["count"] for p in profiles], dtype=float)
+    d_masked = np.where(count > 0, d, 0.0)
+    total = count.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (count * d_masked).sum(axis=0) / total
+        n_seeds = len(profiles)
+        if n_seeds >= min_seeds_scatter:
+            # the seed-to-seed scatter contains the disorder of the packings, which
+            # the within-shell spread of one packing does not
+            weights = count / total
+            n_eff = 1.0 / np.sum(weights**2, axis=0)
+            var = np.sum(weights * (d_masked - mean) ** 2, axis=0) * n_eff / (n_eff - 1.0)
+            ensemble_sem = np.sqrt(var / n_eff)
+            method = "seed scatter"
+        else:
+            ensemble_sem = np.sqrt(np.nansum((count * sem) ** 2, axis=0)) / total
+            method = "pooled"
+    return {"r": r, "d_r": mean, "d_r_sem": ensemble_sem, "count": total,
+            "n_seeds": n_seeds, "sem_method": method}
+
+
+def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
+                  min_seeds_scatter: int = 3) -> xr.Dataset:
+    """Ensemble over seeds for every parameter point: averaged profile, its fit, and fractions.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions :data:`ENSEMBLE_DIMS` (and ``shell`` for the profiles), with
+        ``kappa``, ``kappa_err``, ``kappa2``, ``delta_bic``, ``response`` of the
+        ensemble fit, ``n_seeds``, ``anomalous_fraction``, ``converged_fraction``
+        and the ensemble profile ``ensemble_r``, ``ensemble_d_r``, ``ensemble_d_r_sem``.
+    """
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for record in records:
+        c = _coordinates(record)
+        groups.setdefault(tuple(c[k] for k in ENSEMBLE_DIMS), []).append(record)
+    rows, shell_rows = [], []
+    for key, members in sorted(groups.items()):
+        profiles = [m["profile"] for m in members]
+        ens = ensemble_profile(profiles, min_seeds_scatter=min_seeds_scatter)
+        first = members[0]
+        fit = fit_profile(ens["r"], ens["d_r"], ens["d_r_sem"], ens["count"],
+                          r_out=first["profile"]["r_out"], r_in=first["profile"]["r_in"],
+                          **(fit_options or {})).to_dict()
+        responses = [_get(m, ("fit", "response")) for m in members]
+        row = dict(zip(ENSEMBLE_DIMS, key))
+        row.update(
+            kappa=fit["kappa"], kappa_err=fit["kappa_err"], kappa2=fit["kappa2"],
+            delta_bic=fit["delta_bic"], d0=fit["d0"],
+            response=RESPONSE_CODES.get(fit["response"], RESPONSE_CODES["undetermined"]),
+            n_seeds=len(members),
+            anomalous_fraction=responses.count("anomalous") / len(members),
+            quasi_elastic_fraction=responses.count("quasi-elastic") / len(members),
+            converged_fraction=float(np.mean([bool(m.get("converged")) for m in members])),
+            pressure=float(np.mean([m["pack"]["pressure_wall"] for m in members])),
+            contact_number=float(np.mean([m["pack"]["contact_number"] for m in members])),
+            contacts_changed=float(np.mean([m["inflation"]["contacts_changed"] for m in members])),
+            sem_method=ens["sem_method"],
+        )
+        rows.append(row)
+        for i in range(len(ens["r"])):
+            shell_rows.append({**dict(zip(ENSEMBLE_DIMS, key)), "shell": i, "ensemble_r": ens["r"][i],
+                               "ensemble_d_r": ens["d_r"][i], "ensemble_d_r_sem": ens["d_r_sem"][i],
+                               "ensemble_count": ens["count"][i]})
+    table = pd.DataFrame(rows).set_index(list(ENSEMBLE_DIMS))
+    methods = sorted(set(table.pop("sem_method")))
+    ds = xr.Dataset.from_dataframe(table)
+    shells = xr.Dataset.from_dataframe(pd.DataFrame(shell_rows).set_index([*ENSEMBLE_DIMS, "shell"]))
+    ds = xr.merge([ds, shells])
+    ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response of the ensemble profile")
+    attrs = {
+        "kappa": ("1 / lj length", "kappa of the ensemble profile"),
+        "kappa_err": ("1 / lj length", "standard error of the ensemble kappa"),
+        "kappa2": ("1 / lj length^2", "signed kappa squared of the ensemble profile"),
+        "delta_bic": ("dimensionless", "BIC(classical) - BIC(screened) of the ensemble profile"),
+        "d0": ("lj length", "screened ensemble fit at the physical inner radius"),
+        "n_seeds": ("dimensionless", "seeds in the ensemble"),
+        "anomalous_fraction": ("dimensionless", "fraction of seeds classified anomalous"),
+        "quasi_elastic_fraction": ("dimensionless", "fraction of seeds classified quasi-elastic"),
+        "converged_fraction": ("dimensionless", "fraction of seeds whose relaxations converged"),
+        "pressure": ("lj pressure", "seed mean of the wall pressure before inflation"),
+        "contact_number": ("dimensionless", "seed mean of the contact number (no rattlers)"),
+        "contacts_changed": ("dimensionless", "seed mean of contacts broken plus made"),
+        "ensemble_r": ("lj length", "shell centre"),
+        "ensemble_d_r": ("lj length", "count-weighted seed mean of the radial displacement"),
+        "ensemble_d_r_sem": ("lj length", "standard error of ensemble_d_r"),
+        "ensemble_count": ("dimensionless", "particles in the shell, summed over seeds"),
+    }
+    for name, (units, long_name) in attrs.items():
+        ds[name].attrs.update(units=units, long_name=long_name)
+    _annotate(ds)
+    ds.attrs.update(
+        title="kappamap seed ensembles: profiles averaged over seeds and their fits",
+        kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
+        ensemble_sem_method=", ".join(methods),
+        ensemble_sem_note=(f"standard error from the seed-to-seed scatter of the shell means with at least "
+                           f"{min_seeds_scatter} seeds, else the pooled within-shell standard error"),
+    )
+    return ds
+
+
+def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
+    """Read result records (JSON) from ``paths``."""
+    return [json.loads(Path(p).read_text()) for p in paths]
+
+
+def write_netcdf(ds: xr.Dataset, path: str | Path) -> None:
+    """Write ``ds`` to netCDF atomically (a temporary file renamed into place)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    ds.to_netcdf(tmp)
+    tmp.replace(path)

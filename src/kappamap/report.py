@@ -1,0 +1,150 @@
+"""Figures and the HTML report of the phase map (matplotlib Agg, no global pyplot state)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from matplotlib.figure import Figure
+
+from .phasemap import RESPONSE_CODES
+
+RESPONSE_NAMES = {code: name for name, code in RESPONSE_CODES.items()}
+RESPONSE_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "0.6"}
+
+
+def _label(value: float) -> str:
+    return f"{value:g}"
+
+
+def phase_map_figure(summary: xr.Dataset, phase_map: xr.Dataset) -> Figure:
+    """Ensemble phase map: one panel per (n_atoms, drag_ratio, inflation), k_n across, phi up.
+
+    Cell colour is the fraction of seeds classified anomalous; the text gives the
+    ensemble class, kappa +- kappa_err [1/lj length] and delta BIC.  A hatched
+    cell has at least one seed whose relaxation did not converge.
+    """
+    panels = [(n, d, i) for n in summary.n_atoms.values for d in summary.drag_ratio.values
+              for i in summary.inflation.values]
+    fig = Figure(figsize=(5.2 * len(panels), 4.4), layout="constrained")
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    image = None
+    for ax, (n, d, infl) in zip(axes, panels):
+        cell = summary.sel(n_atoms=n, drag_ratio=d, inflation=infl)
+        frac = cell.anomalous_fraction.transpose("phi", "k_n").values
+        image = ax.imshow(frac, origin="lower", cmap="coolwarm", vmin=0.0, vmax=1.0, aspect="auto")
+        conv = cell.converged_fraction.transpose("phi", "k_n").values
+        for iy, phi in enumerate(cell.phi.values):
+            for ix, k_n in enumerate(cell.k_n.values):
+                sub = cell.sel(phi=phi, k_n=k_n)
+                if not np.isfinite(float(sub.n_seeds)):
+                    ax.text(ix, iy, "no data", ha="center", va="center", fontsize=8)
+                    continue
+                name = RESPONSE_NAMES.get(int(sub.response), "undetermined")
+                text = (f"{name}\nkappa = {float(sub.kappa):.3g} +- {float(sub.kappa_err):.2g}\n"
+                        f"dBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}")
+                ax.text(ix, iy, text, ha="center", va="center", fontsize=7)
+                if conv[iy, ix] < 1.0:
+                    ax.add_patch(_hatch(ix, iy))
+        ax.set_xticks(range(len(cell.k_n)), [_label(v) for v in cell.k_n.values])
+        ax.set_yticks(range(len(cell.phi)), [_label(v) for v in cell.phi.values])
+        ax.set_xlabel("k_n [lj force / lj length^1.5]")
+        ax.set_ylabel("phi [dimensionless]")
+        ax.set_title(f"N = {int(n)}, drag ratio {d:g}, inflation {infl:g} %", fontsize=9)
+    if image is not None:
+        fig.colorbar(image, ax=list(axes), label="fraction of seeds anomalous [dimensionless]")
+    fig.suptitle("Seed-ensemble response (hatched: a relaxation did not converge)")
+    return fig
+
+
+def _hatch(ix: int, iy: int):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((ix - 0.5, iy - 0.5), 1, 1, fill=False, hatch="///", edgecolor="k", linewidth=0)
+
+
+def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
+    """Seed-averaged profiles d_r(r) [lj length], one panel per (phi, inflation), one line per k_n."""
+    rows = [(p, i) for p in summary.phi.values for i in summary.inflation.values]
+    fig = Figure(figsize=(9, 3.0 * len(rows)), layout="constrained")
+    axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
+    for ax, (phi, infl) in zip(axes, rows):
+        for n in summary.n_atoms.values:
+            for d in summary.drag_ratio.values:
+                for k_n in summary.k_n.values:
+                    sub = summary.sel(n_atoms=n, drag_ratio=d, phi=phi, inflation=infl, k_n=k_n)
+                    r = sub.ensemble_r.values
+                    if not np.isfinite(r).any():
+                        continue
+                    ax.errorbar(r, sub.ensemble_d_r.values, yerr=sub.ensemble_d_r_sem.values, marker="o",
+                                ms=3, capsize=2, lw=1,
+                                label=f"k_n {k_n:g}, N {int(n)}, drag {d:g}: "
+                                      f"{RESPONSE_NAMES.get(int(sub.response), '?')}")
+        ax.axhline(0.0, color="0.5", lw=0.5)
+        ax.set_xlabel("r [lj length]")
+        ax.set_ylabel("d_r [lj length]")
+        ax.set_title(f"phi = {phi:g}, inflation {infl:g} %", fontsize=9)
+        ax.legend(fontsize=7)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> None:
+    """Save a figure to ``path`` (format from the suffix)."""
+    fig.savefig(path, dpi=dpi)
+
+
+def _png_base64(path: str | Path) -> str:
+    return base64.b64encode(Path(path).read_bytes()).decode()
+
+
+def _table(ds: xr.Dataset, names: list[str]) -> str:
+    frame = ds[names].to_dataframe().reset_index()
+    frame = frame.dropna(subset=["n_seeds"]) if "n_seeds" in frame else frame
+    head = "".join(
+        f"<th>{html.escape(c)}<br><small>{html.escape(str(ds[c].attrs.get('units', '')))}</small></th>"
+        for c in frame.columns)
+    body = []
+    for row in frame.itertuples(index=False):
+        cells = []
+        for col, value in zip(frame.columns, row):
+            if col == "response":
+                value = RESPONSE_NAMES.get(int(value), "?")
+            elif isinstance(value, float):
+                value = f"{value:.4g}"
+            cells.append(f"<td>{html.escape(str(value))}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | Path],
+                classification_rule: str) -> str:
+    """A self-contained HTML page: the figures, the ensemble table, the non-converged runs."""
+    n_runs = int(np.isfinite(phase_map.steps).sum())
+    not_converged = phase_map.converged.where(phase_map.converged == 0).to_dataframe().dropna()
+    unhealthy = phase_map.healthy.where(phase_map.healthy == 0).to_dataframe().dropna()
+    images = "".join(f'<img src="data:image/png;base64,{_png_base64(f)}" style="max-width:100%"><br>'
+                     for f in figures)
+    flagged = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in not_converged.index) or "<li>none</li>"
+    sick = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in unhealthy.index) or "<li>none</li>"
+    columns = ["response", "kappa", "kappa_err", "kappa2", "delta_bic", "d0", "n_seeds",
+               "anomalous_fraction", "converged_fraction", "pressure", "contact_number", "contacts_changed"]
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>kappamap phase map</title>
+<style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse;font-size:80%}}
+td,th{{border:1px solid #ccc;padding:2px 6px}}</style></head><body>
+<h1>kappamap phase map</h1>
+<p>{n_runs} runs; kappamap {html.escape(phase_map.attrs.get('kappamap_version', ''))},
+LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities in LAMMPS units lj.</p>
+<p><b>Classification rule.</b> {html.escape(classification_rule)}</p>
+<p><b>Ensemble errors.</b> {html.escape(summary.attrs.get('ensemble_sem_note', ''))}</p>
+{images}
+<h2>Seed ensembles</h2>
+{_table(summary, columns)}
+<h2>Runs that did not converge (kept in the map, flagged)</h2><ul>{flagged}</ul>
+<h2>Runs that failed the pressure-ratio health check</h2><ul>{sick}</ul>
+</body></html>
+"""

@@ -1,0 +1,45 @@
+"""Shared fixtures: one tiny real LAMMPS packing and its inflation, built once per session."""
+
+from __future__ import annotations
+
+import ctypes
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+from kappamap.simulate import PackParams, run_inflation, run_packing
+
+def lammps_library():
+    """The ``lammps.lammps`` class, with the MPICH library of the ``mpich`` wheel loaded first.
+
+    The ``lmp`` command finds that library itself (lammps/executable.py); the
+    Python module needs it on the loader's path, so load it globally here.
+    """
+    libs = [p for p in metadata.files("mpich") or [] if p.name.startswith("libmpi.so.")]
+    for lib in libs:
+        ctypes.CDLL(str(lib.locate()), mode=ctypes.RTLD_GLOBAL)
+    from lammps import lammps
+
+    return lammps
+
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = dict(n_atoms=400, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=7)
+
+
+@pytest.fixture(scope="session")
+def tiny_pack(tmp_path_factory):
+    """(record, directory) of a relaxed 400-sphere packing (k_n = 2000, phi = 0.65)."""
+    out = tmp_path_factory.mktemp("pack")
+    record = run_packing(PackParams(**TINY), out, out / "log.lammps")
+    return record, out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tiny_pack, tmp_path_factory):
+    """(record, pack directory, run directory) of a 30 % inflation of ``tiny_pack``."""
+    pack_record, pack_dir = tiny_pack
+    out = tmp_path_factory.mktemp("inflation")
+    record = run_inflation(pack_record, 30.0, pack_dir, out, out / "log.lammps")
+    return record, pack_dir, out

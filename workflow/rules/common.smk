@@ -1,0 +1,57 @@
+# Shared helpers: config validation, the sweep table and per-point parameters.
+import json
+from pathlib import Path
+
+from snakemake.utils import min_version, validate
+
+from kappamap.sweep import read_extra_points, run_table
+
+min_version("9.0")
+
+
+validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+
+LAMMPS_DIR = str(Path(workflow.basedir) / "workflow" / "lammps")
+RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
+PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
+POINT = "n_atoms~[^/]+/k_n~[^/]+/phi~[^/]+/drag_ratio~[^/]+/seed~[^/]+"
+
+
+wildcard_constraints:
+    point=POINT,
+    inflation="[0-9.]+",
+
+
+def pack_params(wildcards):
+    """Packing parameters of one point, as stored in its record."""
+    try:
+        row = PACKS.loc[wildcards.point]
+    except KeyError:
+        raise ValueError(f"{wildcards.point} is not a point of the configured sweep")
+    sim = config["simulation"]
+    return {
+        "n_atoms": int(row.n_atoms),
+        "k_n": float(row.k_n),
+        "phi": float(row.phi),
+        "drag_ratio": float(row.drag_ratio),
+        "seed": int(row.seed),
+        "gamma_n": sim["gamma_n"],
+        "phi_start": sim["phi_start"],
+        "compress_time": sim["compress_time"],
+        "timestep": sim["timestep"],
+        "force_tolerance": sim["force_tolerance"],
+        "ke_tolerance": sim["ke_tolerance"],
+        "max_steps": sim["max_steps_pack"],
+        "check_every": sim["check_every"],
+        "health_tolerance": sim["health_tolerance"],
+    }
+
+
+def inflation_value(wildcards):
+    """Inflation [percent] of a run, from the sweep table."""
+    return float(RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"].inflation)
+
+
+def run_files(name):
+    """One file per run of the sweep, e.g. run_files('result.json')."""
+    return [f"results/runs/{run_id}/{name}" for run_id in RUNS.index]

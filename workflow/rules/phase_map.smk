@@ -1,0 +1,45 @@
+# Phase map: every run's result combined by its coordinates, seed ensembles, figures, report.
+
+
+rule phase_map:
+    input:
+        results=run_files("result.json"),
+    output:
+        phase_map="results/phase_map.nc",
+        summary="results/phase_map_summary.nc",
+    log:
+        "results/logs/phase_map.log",
+    params:
+        analysis=config["analysis"],
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=30,
+    script:
+        "../../scripts/phase_map.py"
+
+
+rule report:
+    input:
+        phase_map=rules.phase_map.output.phase_map,
+        summary=rules.phase_map.output.summary,
+    output:
+        html="results/report.html",
+        figure=report(
+            "results/phase_map.png",
+            category="Phase map",
+            caption="../report/phase_map.rst",
+        ),
+        ensembles=report(
+            "results/ensemble_profiles.png",
+            category="Phase map",
+            caption="../report/ensembles.rst",
+        ),
+    log:
+        "results/logs/report.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    script:
+        "../../scripts/report.py"

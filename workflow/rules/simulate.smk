@@ -1,0 +1,47 @@
+# Simulation stage: one packing per point, one inflation per run.
+# How LAMMPS is launched (config "lammps") is read by the scripts, not passed as
+# params, so that changing it triggers no rerun.
+
+
+rule pack:
+    output:
+        dump="results/runs/{point}/pack/state.dump",
+        data="results/runs/{point}/pack/state.data",
+        record="results/runs/{point}/pack/pack.json",
+    log:
+        lammps="results/runs/{point}/pack/log.lammps",
+        script="results/runs/{point}/pack/pack.log",
+    params:
+        pack=pack_params,
+        lammps_dir=LAMMPS_DIR,
+    threads: config["lammps"]["ranks"]
+    resources:
+        mem_mb=config["resources"]["pack_mem_mb"],
+        runtime=config["resources"]["pack_runtime"],
+        tasks=config["lammps"]["ranks"],
+    script:
+        "../../scripts/pack.py"
+
+
+rule inflate:
+    input:
+        data=rules.pack.output.data,
+        dump=rules.pack.output.dump,
+        record=rules.pack.output.record,
+    output:
+        dump="results/runs/{point}/inflation~{inflation}/state.dump",
+        record="results/runs/{point}/inflation~{inflation}/run.json",
+    log:
+        lammps="results/runs/{point}/inflation~{inflation}/log.lammps",
+        script="results/runs/{point}/inflation~{inflation}/inflate.log",
+    params:
+        inflation=inflation_value,
+        max_steps=config["simulation"]["max_steps_inflate"],
+        lammps_dir=LAMMPS_DIR,
+    threads: config["lammps"]["ranks"]
+    resources:
+        mem_mb=config["resources"]["inflate_mem_mb"],
+        runtime=config["resources"]["inflate_runtime"],
+        tasks=config["lammps"]["ranks"],
+    script:
+        "../../scripts/inflate.py"

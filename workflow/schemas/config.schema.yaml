@@ -1,0 +1,250 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: >
+  Configuration of the kappamap workflow. All physical quantities are in LAMMPS
+  `units lj` (lengths in units where the small spheres have radius 0.5, every
+  mass 1). Every key carries a description, its unit and its default.
+type: object
+additionalProperties: false
+properties:
+  sweep:
+    description: The sweep, a full grid of these lists (plus `extra_points`).
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      n_atoms:
+        description: Number of spheres, the fixed centre sphere included (half radius 0.5, half 0.7).
+        unit: dimensionless
+        type: array
+        minItems: 1
+        items: {type: integer, minimum: 100, maximum: 10000000}
+        default: [2000]
+      k_n:
+        description: Hertz contact stiffness K_n of gran/hertz/history, pairs and wall.
+        unit: "lj force / lj length^1.5"
+        type: array
+        minItems: 1
+        items: {type: number, exclusiveMinimum: 0}
+        default: [2000.0, 20000.0, 200000.0]
+      phi:
+        description: Target packing fraction (sum of sphere volumes over the wall's volume); sets the wall radius.
+        unit: dimensionless
+        type: array
+        minItems: 1
+        items: {type: number, exclusiveMinimum: 0, maximum: 0.74}
+        default: [0.65, 0.70]
+      inflation:
+        description: Growth of the centre sphere's radius.
+        unit: percent
+        type: array
+        minItems: 1
+        items: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 100}
+        default: [10.0, 30.0]
+      drag_ratio:
+        description: >
+          Drag damping ratio zeta_drag = gamma_drag / (2 sqrt(m k_n)) of a global
+          `fix viscous` on the mobile spheres; 0 is the paper's literal protocol (contact damping only).
+        unit: dimensionless
+        type: array
+        minItems: 1
+        items: {type: number, minimum: 0, maximum: 10}
+        default: [0.0035]
+      seeds:
+        description: Explicit seeds of the random starting configurations (one packing each).
+        unit: dimensionless
+        type: array
+        items: {type: integer, minimum: 1, maximum: 899999999}
+        default: []
+      n_seeds:
+        description: Number of further seeds derived reproducibly from `master_seed`.
+        unit: dimensionless
+        type: integer
+        minimum: 0
+        maximum: 100000
+        default: 4
+      master_seed:
+        description: Master seed from which `n_seeds` seeds are derived.
+        unit: dimensionless
+        type: integer
+        minimum: 0
+        default: 2022
+  extra_points:
+    description: >
+      Optional TSV of extra runs for irregular sweeps, one run per row with columns
+      n_atoms, k_n, phi, drag_ratio, seed, inflation (units as in `sweep`); '' for none.
+    unit: "-"
+    type: string
+    default: ""
+  simulation:
+    description: Fixed parameters of the LAMMPS protocol.
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      gamma_n:
+        description: Normal contact damping gamma_n of gran/hertz/history (pairs and wall); the paper uses 500.
+        unit: "1 / (lj time lj length^0.5)"
+        type: number
+        minimum: 0
+        maximum: 1.0e+6
+        default: 500.0
+      phi_start:
+        description: Packing fraction of the random start, before the wall is shrunk to the target.
+        unit: dimensionless
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.3
+        default: 0.25
+      compress_time:
+        description: Duration of the wall compression from phi_start to phi.
+        unit: lj time
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1.0e+6
+        default: 20.0
+      timestep:
+        description: >
+          Time step; null applies the rule dt = min(0.85 sqrt(m / k_n), 2.5 m / gamma_n)
+          (README, "Time step").
+        unit: lj time
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        maximum: 1.0
+        default: null
+      force_tolerance:
+        description: Convergence when the largest force on a mobile sphere is below this (and the kinetic energy test passes).
+        unit: lj force
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1.0
+        default: 1.0e-7
+      ke_tolerance:
+        description: Convergence also needs the kinetic energy per mobile sphere below this.
+        unit: lj energy
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1.0
+        default: 1.0e-14
+      max_steps_pack:
+        description: Step limit of the packing's relaxation (after compression); reaching it gives converged = false.
+        unit: time steps
+        type: integer
+        minimum: 1
+        maximum: 1000000000
+        default: 2000000
+      max_steps_inflate:
+        description: Step limit of the relaxation after inflation; reaching it gives converged = false.
+        unit: time steps
+        type: integer
+        minimum: 1
+        maximum: 1000000000
+        default: 1000000
+      check_every:
+        description: Steps between two convergence checks.
+        unit: time steps
+        type: integer
+        minimum: 1
+        maximum: 100000
+        default: 100
+      health_tolerance:
+        description: >
+          Largest accepted relative deviation of virial/wall pressure from the
+          ratio that force balance implies; a run beyond it is flagged unhealthy.
+        unit: dimensionless
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1.0
+        default: 0.02
+  lammps:
+    description: How LAMMPS is started (not physics; changing it reruns nothing).
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      ranks:
+        description: MPI ranks per LAMMPS job (1 runs lmp directly).
+        unit: dimensionless
+        type: integer
+        minimum: 1
+        maximum: 4096
+        default: 1
+      mpi:
+        description: MPI launcher for ranks > 1; auto uses srun inside a SLURM job, mpirun elsewhere.
+        unit: "-"
+        type: string
+        enum: [auto, mpirun, srun]
+        default: auto
+      omp_threads:
+        description: OpenMP threads per rank with the OPENMP package (-sf omp); 0 = off.
+        unit: dimensionless
+        type: integer
+        minimum: 0
+        maximum: 256
+        default: 0
+  analysis:
+    description: Displacement profile and fits.
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      shell_width:
+        description: Width of the spherical shells of the profile (default one small-sphere diameter).
+        unit: lj length
+        type: number
+        exclusiveMinimum: 0
+        maximum: 100
+        default: 1.0
+      min_count:
+        description: Shells with fewer particles are left out of the fits.
+        unit: dimensionless
+        type: integer
+        minimum: 2
+        maximum: 1000000
+        default: 10
+      r_min:
+        description: Inner end of the fitted r-range; null = from the first shell.
+        unit: lj length
+        type: [number, "null"]
+        minimum: 0
+        default: null
+      r_max:
+        description: Outer end of the fitted r-range; null = to the wall.
+        unit: lj length
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        default: null
+  resources:
+    description: Scheduler resources per LAMMPS job (an executor such as SLURM uses them).
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      pack_mem_mb:
+        description: Memory of a packing job.
+        unit: MB
+        type: integer
+        minimum: 100
+        default: 2000
+      pack_runtime:
+        description: Wall-time limit of a packing job.
+        unit: minutes
+        type: integer
+        minimum: 1
+        default: 120
+      inflate_mem_mb:
+        description: Memory of an inflation job.
+        unit: MB
+        type: integer
+        minimum: 100
+        default: 2000
+      inflate_runtime:
+        description: Wall-time limit of an inflation job.
+        unit: minutes
+        type: integer
+        minimum: 1
+        default: 60
