@@ -4,9 +4,14 @@ from pathlib import Path
 
 import xarray as xr
 
-from kappamap.fit import CLASSIFICATION_RULE
 from kappamap.logs import log_to_file
-from kappamap.report import ensemble_profiles_figure, html_report, phase_map_figure, save_figure
+from kappamap.report import (
+    CLASSIFICATION_RULE,
+    ensemble_profiles_figure,
+    html_report,
+    phase_map_figure,
+    save_figure,
+)
 
 sm = snakemake  # noqa: F821  (injected by Snakemake)
 log = log_to_file(sm.log[0], "kappamap.report")

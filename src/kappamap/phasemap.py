@@ -195,10 +195,11 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
     Returns
     -------
     dict
-        ``r``, ``d_r`` (count-weighted mean), ``d_r_sem``, ``count`` (summed),
+        ``r``, ``r_mean`` (count-weighted mean particle radius), ``d_r`` (count-weighted mean), ``d_r_sem``, ``count`` (summed),
         ``n_seeds`` and ``sem_method`` (``"seed scatter"`` or ``"pooled"``).
     """
     r = np.asarray(profiles[0]["r"], dtype=float)
+    r_mean_all = np.array([p.get("r_mean", p["r"]) for p in profiles], dtype=float)
     for p in profiles[1:]:
         if len(p["r"]) != len(r) or not np.allclose(p["r"], r):
             raise ValueError("profiles of one ensemble must share their shell grid")
@@ -209,6 +210,7 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
     total = count.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (count * d_masked).sum(axis=0) / total
+        r_mean = (count * np.where(count > 0, r_mean_all, 0.0)).sum(axis=0) / total
         n_seeds = len(profiles)
         if n_seeds >= min_seeds_scatter:
             # the seed-to-seed scatter contains the disorder of the packings, which
@@ -221,7 +223,7 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
         else:
             ensemble_sem = np.sqrt(np.nansum((count * sem) ** 2, axis=0)) / total
             method = "pooled"
-    return {"r": r, "d_r": mean, "d_r_sem": ensemble_sem, "count": total,
+    return {"r": r, "r_mean": r_mean, "d_r": mean, "d_r_sem": ensemble_sem, "count": total,
             "n_seeds": n_seeds, "sem_method": method}
 
 
@@ -246,7 +248,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         profiles = [m["profile"] for m in members]
         ens = ensemble_profile(profiles, min_seeds_scatter=min_seeds_scatter)
         first = members[0]
-        fit = fit_profile(ens["r"], ens["d_r"], ens["d_r_sem"], ens["count"],
+        radius = np.where(np.isfinite(ens["r_mean"]), ens["r_mean"], ens["r"])
+        fit = fit_profile(radius, ens["d_r"], ens["d_r_sem"], ens["count"],
                           r_out=first["profile"]["r_out"], r_in=first["profile"]["r_in"],
                           **(fit_options or {})).to_dict()
         responses = [_get(m, ("fit", "response")) for m in members]

@@ -11,7 +11,17 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
 from .phasemap import RESPONSE_CODES
+
+CLASSIFICATION_RULE = (
+    f"delta_bic = BIC(classical) - BIC(screened). Anomalous if delta_bic > {DELTA_BIC_ANOMALOUS:g} "
+    f"(strong evidence for screening, Kass & Raftery 1995) and kappa is resolved inside the search range; "
+    f"quasi-elastic if delta_bic < {DELTA_BIC_QUASI_ELASTIC:g} and the classical fit is acceptable "
+    f"(chi-square p-value >= {P_ACCEPT_CLASSICAL:g}); undetermined otherwise, or when the profile's "
+    f"signal is below {MIN_SIGNAL_SNR:g} sigma, or too few shells are usable. Errors are scaled up by "
+    f"sqrt(chi2/dof) of the screened fit when that exceeds 1."
+)
 
 RESPONSE_NAMES = {code: name for name, code in RESPONSE_CODES.items()}
 RESPONSE_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "0.6"}

@@ -1,0 +1,70 @@
+"""One run's analysis: displacement profile, both fits, figure, and the merged result record."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .dump import read_dump
+from .fit import fit_dataset
+from .plots import plot_run
+from .profile import profile_dataset, write_profile
+
+PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
+"""Profile arrays copied into the result record (the phase map needs nothing else)."""
+
+
+def run_title(record: dict[str, Any]) -> str:
+    """Figure title with the run's parameters and their units."""
+    p = record["parameters"]
+    return (f"N = {p['n_atoms']}, k_n = {p['k_n']:g} lj force/lj length^1.5, phi = {p['phi']:g}, "
+            f"inflation {record['inflation']['inflation_percent']:g} %, drag ratio {p['drag_ratio']:g}, "
+            f"seed {p['seed']}" + ("" if record.get("converged") else "  [NOT CONVERGED]"))
+
+
+def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, profile_path: str | Path,
+                figure_path: str | Path, shell_width: float = 1.0, min_count: int = 10,
+                r_min: float | None = None, r_max: float | None = None) -> dict[str, Any]:
+    """Profile and fit one run; write its profile (netCDF) and figure; return the result record.
+
+    Parameters
+    ----------
+    record : dict
+        The run record of the simulation stage (``run.json``).
+    before, after : path
+        Full-precision dumps of the relaxed state before and after inflation.
+    profile_path, figure_path : path
+        Outputs: the profile netCDF and the figure (PNG).
+    shell_width : float
+        Shell width [lj length].
+    min_count, r_min, r_max
+        Fit options (see :func:`kappamap.fit.fit_profile`); r in lj length.
+
+    Returns
+    -------
+    dict
+        ``record`` plus ``fit`` (the fit result) and ``profile`` (its arrays,
+        ``r_out``, ``r_in``, ``shell_width``).
+    """
+    r_out = float(record["derived"]["r_out"])
+    before_dump, after_dump = read_dump(before), read_dump(after)
+    ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out)
+    for name in ("n_atoms", "k_n", "phi", "drag_ratio", "seed"):
+        ds.attrs[name] = record["parameters"][name]
+    ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
+    ds.attrs["converged"] = int(bool(record.get("converged")))
+    ds.attrs["lammps_version"] = record.get("lammps_version", "unknown")
+    write_profile(ds, profile_path)
+    fit = fit_dataset(ds, min_count=min_count, r_min=r_min, r_max=r_max)
+    figure = plot_run(ds, fit, title=run_title(record))
+    figure.savefig(figure_path, dpi=110)
+    result = dict(record)
+    result["fit"] = fit.to_dict()
+    result["fit"]["options"] = {"shell_width": shell_width, "min_count": min_count,
+                                "r_min": r_min, "r_max": r_max}
+    result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
+                         for name in PROFILE_VARIABLES if name in ds.variables}
+    result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width))
+    return result
