@@ -1,6 +1,7 @@
 # kappamap: quasi-elastic versus anomalous (dipole-screened) response of 3D
 # amorphous packings to an inflated centre sphere.  See README.md.
 
+
 configfile: "config/config.yaml"
 
 
@@ -10,9 +11,13 @@ include: "workflow/rules/analyse.smk"
 include: "workflow/rules/phase_map.smk"
 
 
+onerror:
+    write_partial_phase_map()
+
+
 rule all:
+    default_target: True
     input:
         "results/phase_map.nc",
         "results/phase_map_summary.nc",
         "results/report.html",
-    default_target: True

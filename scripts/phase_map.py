@@ -1,5 +1,7 @@
 """Adapter: combine every run's result into the phase map and the seed ensembles (rule phase_map)."""
 
+from pathlib import Path
+
 from kappamap.logs import log_to_file
 from kappamap.phasemap import build_phase_map, build_summary, read_records, write_netcdf
 
@@ -12,3 +14,6 @@ analysis = sm.params.analysis
 fit_options = {k: analysis[k] for k in ("min_count", "r_min", "r_max")}
 write_netcdf(build_summary(records, fit_options=fit_options), sm.output.summary)
 log.info("wrote %s and %s", sm.output.phase_map, sm.output.summary)
+# a complete map supersedes the partial one of an earlier failed sweep
+for stale in ("phase_map.partial.nc", "phase_map_summary.partial.nc"):
+    (Path(sm.output.phase_map).parent / stale).unlink(missing_ok=True)

@@ -8,6 +8,7 @@ ERROR line.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shlex
@@ -17,6 +18,7 @@ import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 _STAGE = re.compile(r"^kappamap-stage: (\S+)", re.M)
@@ -85,18 +87,51 @@ class Launcher:
 
 
 def default_lmp() -> str:
-    """``lmp`` next to the running Python (the venv's), else ``lmp`` from PATH."""
+    """The LAMMPS executable to run.
+
+    The ``lmp`` console script of the ``lammps`` wheel is a Python wrapper that
+    adds the ``mpich`` wheel's library directory to ``LD_LIBRARY_PATH`` and then
+    starts the binary ``lammps/lmp``; that costs about 0.2 s per start.  We start
+    the binary directly (see :func:`lammps_environment`) when the wheel is
+    importable, else ``lmp`` next to the running Python, else ``lmp`` from PATH.
+    """
+    binary = _wheel_binary()
+    if binary is not None:
+        return str(binary)
     candidate = Path(sys.executable).parent / "lmp"
     return str(candidate) if candidate.exists() else "lmp"
 
 
+def _wheel_binary() -> Path | None:
+    spec = importlib.util.find_spec("lammps")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    binary = Path(list(spec.submodule_search_locations)[0]) / "lmp"
+    return binary if binary.is_file() and os.access(binary, os.X_OK) else None
+
+
+def lammps_environment() -> dict[str, str]:
+    """Environment for the LAMMPS binary: the ``mpich`` wheel's libraries on LD_LIBRARY_PATH.
+
+    The same set-up as the wheel's own ``lmp`` wrapper (lammps/executable.py).
+    """
+    env = dict(os.environ)
+    try:
+        lib = next(p for p in metadata.files("mpich") or [] if p.name.startswith("libmpi.so"))
+    except (metadata.PackageNotFoundError, StopIteration):
+        return env
+    mpi_dir = str(Path(lib.locate()).parent)
+    current = env.get("LD_LIBRARY_PATH", "")
+    env["LD_LIBRARY_PATH"] = f"{current}:{mpi_dir}" if current else mpi_dir
+    return env
+
+
 def _sibling_or_path(program: str, lmp: str) -> str:
-    """``program`` from the same bin directory as ``lmp`` if present (the venv's MPICH)."""
+    """``program`` from the running Python's bin directory (the venv's MPICH) or next to ``lmp``."""
     lmp_path = shutil.which(lmp)
-    if lmp_path:
-        sibling = Path(lmp_path).parent / program
-        if sibling.exists():
-            return str(sibling)
+    for directory in (Path(sys.executable).parent, Path(lmp_path).parent if lmp_path else None):
+        if directory is not None and (directory / program).exists():
+            return str(directory / program)
     return program
 
 
@@ -172,7 +207,7 @@ def run_lammps(launcher: Launcher, script: Path, variables: Mapping[str, object]
     """
     cmd = launcher.command(script, variables, log)
     start = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=lammps_environment())
     wall = time.perf_counter() - start
     text = Path(log).read_text() if Path(log).exists() else ""
     errors = error_lines(text) or error_lines(proc.stdout + proc.stderr)

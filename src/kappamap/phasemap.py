@@ -320,3 +320,36 @@ def write_netcdf(ds: xr.Dataset, path: str | Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     ds.to_netcdf(tmp)
     tmp.replace(path)
+
+
+def write_partial(result_paths: list[str | Path], missing: Mapping[str, str], out_dir: str | Path,
+                  config: Mapping[str, Any] | None = None) -> list[Path]:
+    """Phase map and summary of the finished runs only, after a failed sweep.
+
+    Parameters
+    ----------
+    result_paths : list of path
+        ``result.json`` of the finished runs.
+    missing : mapping of str to str
+        Run id to the directory holding its logs, for every run that is missing.
+    out_dir : path
+        Where ``phase_map.partial.nc`` and ``phase_map_summary.partial.nc`` go.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    records = read_records(result_paths)
+    note = {"incomplete": "true", "missing_runs": json.dumps(dict(missing), sort_keys=True)}
+    phase_map = build_phase_map(records, config=config)
+    phase_map.attrs.update(note)
+    fit_options = {k: v for k, v in (config or {}).get("analysis", {}).items() if k in ("min_count", "r_min", "r_max")}
+    summary = build_summary(records, fit_options=fit_options)
+    summary.attrs.update(note)
+    paths = [out_dir / "phase_map.partial.nc", out_dir / "phase_map_summary.partial.nc"]
+    write_netcdf(phase_map, paths[0])
+    write_netcdf(summary, paths[1])
+    return paths

@@ -91,8 +91,14 @@ if ((${#missing[@]})); then
     chmod 755 /usr/sbin/policy-rc.d
     created_policy=1
   fi
-  # apt lists may be absent in a fresh image
-  if ! apt-get install -y -q --no-install-recommends "${missing[@]}" >/tmp/start-cluster-apt.log 2>&1; then
+  : >/tmp/start-cluster-apt.log
+  # apt lists are absent in a fresh image: update first then.
+  if ! compgen -G '/var/lib/apt/lists/*_Packages*' >/dev/null; then
+    log "apt lists empty: apt-get update"
+    apt-get update -q >/tmp/start-cluster-apt.log 2>&1 || { tail -n 20 /tmp/start-cluster-apt.log >&2; die "apt-get update failed"; }
+  fi
+  # If the lists are stale (404 on a package), update once and retry.
+  if ! apt-get install -y -q --no-install-recommends "${missing[@]}" >>/tmp/start-cluster-apt.log 2>&1; then
     apt-get update -q >>/tmp/start-cluster-apt.log 2>&1 || true
     apt-get install -y -q --no-install-recommends "${missing[@]}" >>/tmp/start-cluster-apt.log 2>&1 \
       || { tail -n 40 /tmp/start-cluster-apt.log >&2; ((created_policy)) && rm -f /usr/sbin/policy-rc.d; die "apt-get install failed"; }

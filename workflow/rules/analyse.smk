@@ -16,11 +16,13 @@ rule analyse:
         ),
     log:
         "results/runs/{point}/inflation~{inflation}/analyse.log",
-    params:
-        analysis=config["analysis"],
+    conda:
+        "../../envs/kappamap.yaml"
     threads: 1
     resources:
         mem_mb=1000,
         runtime=10,
+    params:
+        analysis=config["analysis"],
     script:
         "../../scripts/analyse.py"

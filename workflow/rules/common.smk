@@ -49,9 +49,40 @@ def pack_params(wildcards):
 
 def inflation_value(wildcards):
     """Inflation [percent] of a run, from the sweep table."""
-    return float(RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"].inflation)
+    return float(
+        RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"].inflation
+    )
 
 
 def run_files(name):
     """One file per run of the sweep, e.g. run_files('result.json')."""
     return [f"results/runs/{run_id}/{name}" for run_id in RUNS.index]
+
+
+def write_partial_phase_map():
+    """After a failed job (with --keep-going), map the runs that did finish.
+
+    The regular phase map needs every run; this writes
+    results/phase_map.partial.nc (and its summary and report) from the results
+    that exist, listing the missing runs and where their logs are.
+    """
+    from kappamap.phasemap import write_partial
+
+    done = [
+        run_id
+        for run_id in RUNS.index
+        if Path(f"results/runs/{run_id}/result.json").exists()
+    ]
+    missing = [run_id for run_id in RUNS.index if run_id not in done]
+    if not done:
+        return
+    paths = write_partial(
+        [f"results/runs/{run_id}/result.json" for run_id in done],
+        {run_id: f"results/runs/{run_id}" for run_id in missing},
+        "results",
+        config,
+    )
+    print(
+        f"kappamap: {len(missing)} run(s) failed or did not finish; "
+        f"a phase map of the {len(done)} finished runs is in {paths[0]}"
+    )

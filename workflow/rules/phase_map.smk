@@ -9,12 +9,14 @@ rule phase_map:
         summary="results/phase_map_summary.nc",
     log:
         "results/logs/phase_map.log",
-    params:
-        analysis=config["analysis"],
+    conda:
+        "../../envs/kappamap.yaml"
     threads: 1
     resources:
         mem_mb=2000,
         runtime=30,
+    params:
+        analysis=config["analysis"],
     script:
         "../../scripts/phase_map.py"
 
@@ -37,6 +39,8 @@ rule report:
         ),
     log:
         "results/logs/report.log",
+    conda:
+        "../../envs/kappamap.yaml"
     threads: 1
     resources:
         mem_mb=1000,

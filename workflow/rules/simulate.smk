@@ -11,14 +11,16 @@ rule pack:
     log:
         lammps="results/runs/{point}/pack/log.lammps",
         script="results/runs/{point}/pack/pack.log",
-    params:
-        pack=pack_params,
-        lammps_dir=LAMMPS_DIR,
+    conda:
+        "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
     resources:
         mem_mb=config["resources"]["pack_mem_mb"],
         runtime=config["resources"]["pack_runtime"],
         tasks=config["lammps"]["ranks"],
+    params:
+        pack=pack_params,
+        lammps_dir=LAMMPS_DIR,
     script:
         "../../scripts/pack.py"
 
@@ -34,14 +36,16 @@ rule inflate:
     log:
         lammps="results/runs/{point}/inflation~{inflation}/log.lammps",
         script="results/runs/{point}/inflation~{inflation}/inflate.log",
-    params:
-        inflation=inflation_value,
-        max_steps=config["simulation"]["max_steps_inflate"],
-        lammps_dir=LAMMPS_DIR,
+    conda:
+        "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
     resources:
         mem_mb=config["resources"]["inflate_mem_mb"],
         runtime=config["resources"]["inflate_runtime"],
         tasks=config["lammps"]["ranks"],
+    params:
+        inflation=inflation_value,
+        max_steps=config["simulation"]["max_steps_inflate"],
+        lammps_dir=LAMMPS_DIR,
     script:
         "../../scripts/inflate.py"
