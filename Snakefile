@@ -11,7 +11,16 @@ include: "workflow/rules/analyse.smk"
 include: "workflow/rules/phase_map.smk"
 
 
+onstart:
+    claim_workdir()
+
+
+onsuccess:
+    release_workdir()
+
+
 onerror:
+    release_workdir()
     write_partial_phase_map()
 
 

@@ -2,6 +2,7 @@
 import json
 from pathlib import Path
 
+from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
 from kappamap.sweep import read_extra_points, run_table
@@ -86,3 +87,44 @@ def write_partial_phase_map():
         f"kappamap: {len(missing)} run(s) failed or did not finish; "
         f"a phase map of the {len(done)} finished runs is in {paths[0]}"
     )
+
+
+# Snakemake's own lock survives a SIGKILL and then blocks the next run until
+# `--unlock`; the default profile turns it off (nolock) and this guard, which
+# knows whether its owner is still alive, keeps two sweeps out of one directory.
+GUARD = Path(".snakemake/kappamap.pid")
+
+
+def claim_workdir():
+    """Refuse to start if another live sweep owns this directory; else own it."""
+    import os
+
+    if GUARD.exists():
+        text = GUARD.read_text().strip()
+        pid = int(text) if text.isdigit() else 0
+        if pid and pid != os.getpid() and _alive(pid):
+            raise WorkflowError(
+                f"another kappamap sweep (pid {pid}) is running in this directory; "
+                f"wait for it or stop it (a stale {GUARD} of a dead process is ignored)"
+            )
+    GUARD.parent.mkdir(parents=True, exist_ok=True)
+    GUARD.write_text(str(os.getpid()))
+
+
+def release_workdir():
+    import os
+
+    if GUARD.exists() and GUARD.read_text().strip() == str(os.getpid()):
+        GUARD.unlink()
+
+
+def _alive(pid):
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

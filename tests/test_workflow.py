@@ -1,0 +1,231 @@
+"""The real Snakemake DAG on the tiny config: a full sweep, reruns, edits, kills and failures."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+
+from conftest import REPO
+
+pytestmark = pytest.mark.workflow
+
+TINY = REPO / "tests" / "config" / "tiny.yaml"
+WORKFLOW_FILES = ("Snakefile", "workflow", "scripts", "config", "envs", "profiles")
+
+
+def make_copy(path: Path) -> Path:
+    """A copy of the workflow (not of results) in ``path``."""
+    path.mkdir(parents=True, exist_ok=True)
+    for name in WORKFLOW_FILES:
+        source = REPO / name
+        if source.is_dir():
+            shutil.copytree(source, path / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(source, path / name)
+    return path
+
+
+def snakemake(workdir: Path, *args: str, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+def planned_jobs(workdir: Path, *args: str) -> dict[str, int]:
+    """Jobs a dry run would execute, per rule."""
+    proc = snakemake(workdir, "-n", *args)
+    text = proc.stdout + proc.stderr
+    if "Nothing to be done" in text:
+        return {}
+    stats = text.split("Job stats:")[1]
+    jobs = {}
+    for line in stats.splitlines()[3:]:
+        m = re.match(r"^(\w+)\s+(\d+)$", line.strip())
+        if not m:
+            break
+        jobs[m.group(1)] = int(m.group(2))
+    jobs.pop("total", None)
+    jobs.pop("all", None)
+    return jobs
+
+
+def write_config(path: Path, **overrides) -> Path:
+    config = yaml.safe_load(TINY.read_text())
+    for section, values in overrides.items():
+        if isinstance(values, dict):
+            config.setdefault(section, {}).update(values)
+        else:
+            config[section] = values
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def checksums(paths) -> dict[str, str]:
+    return {str(p): hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths}
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    workdir = make_copy(tmp_path_factory.mktemp("sweep"))
+    shutil.copy(TINY, workdir / "tiny.yaml")
+    snakemake(workdir, "--configfile", "tiny.yaml")
+    return workdir
+
+
+def test_lint_and_snakefmt_pass():
+    lint = subprocess.run([sys.executable, "-m", "snakemake", "--lint"], cwd=REPO, capture_output=True,
+                          text=True)
+    assert lint.returncode == 0, lint.stdout + lint.stderr
+    assert "good condition" in lint.stdout + lint.stderr
+    fmt = subprocess.run([str(Path(sys.executable).parent / "snakefmt"), "--check", "."], cwd=REPO,
+                         capture_output=True, text=True)
+    assert fmt.returncode == 0, fmt.stdout + fmt.stderr
+
+
+@pytest.mark.parametrize("section, override, key", [
+    ("sweep", {"phi": [0.8]}, "phi"),
+    ("sweep", {"phi": [0.0]}, "phi"),
+    ("sweep", {"k_n": [-2000.0]}, "k_n"),
+    ("sweep", {"inflation": [0.0]}, "inflation"),
+    ("sweep", {"inflation": [100.0]}, "inflation"),
+    ("simulation", {"force_tolerance": 0.0}, "force_tolerance"),
+    ("simulation", {"ke_tolerance": -1.0e-9}, "ke_tolerance"),
+    ("simulation", {"gamma_nn": 500.0}, "gamma_nn"),
+    ("sweep", {"k_n": ["2e5"]}, "k_n"),
+    ("simulation", {"max_steps_pack": 1.5}, "max_steps_pack"),
+])
+def test_bad_config_stops_before_any_job(tmp_path, section, override, key):
+    workdir = make_copy(tmp_path / "wf")
+    bad = write_config(tmp_path / "bad.yaml", **{section: override})
+    proc = snakemake(workdir, "-n", "--configfile", str(bad), check=False)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode != 0
+    assert "Error validating config" in text or "validat" in text.lower()
+    assert key in text
+    assert not (workdir / "results").exists()
+
+
+def test_tiny_sweep_phase_map(tiny_sweep):
+    with xr.open_dataset(tiny_sweep / "results" / "phase_map.nc") as ds:
+        assert dict(ds.sizes) == {"n_atoms": 1, "k_n": 2, "phi": 1, "drag_ratio": 1, "inflation": 2, "seed": 2}
+        for name in ("kappa", "kappa_err", "kappa2", "delta_bic", "response", "d0", "pressure",
+                     "contact_number", "contacts_changed", "contact_damping_ratio", "converged",
+                     "final_max_force", "healthy"):
+            assert name in ds, name
+            assert ds[name].attrs.get("units") and ds[name].attrs.get("long_name"), name
+        for name in ds.coords:
+            assert ds[name].attrs.get("units"), name
+        assert ds.response.attrs["flag_meanings"] == "quasi-elastic anomalous undetermined"
+        assert ds.attrs["lammps_version"].startswith("22 Jul 2025")
+        assert json.loads(ds.attrs["config"])["sweep"]["n_atoms"] == [500]
+        assert np.isfinite(ds.pressure.values).all() and (ds.pressure.values > 0).all()
+        assert (ds.converged.values == 1).all()
+        # stiffness sets the pressure at fixed phi, and the seeds are on their own axis
+        p = ds.pressure.mean(["seed", "inflation"]).squeeze()
+        assert float(p.sel(k_n=2e5) / p.sel(k_n=2000.0)) == pytest.approx(100.0, rel=0.2)
+    with xr.open_dataset(tiny_sweep / "results" / "phase_map_summary.nc") as summary:
+        assert (summary.n_seeds.values == 2).all()
+        assert "ensemble_d_r" in summary and summary.attrs["ensemble_sem_method"] == "pooled"
+        assert set(np.unique(summary.response.values)) <= {0, 1, 2}
+    assert (tiny_sweep / "results" / "report.html").stat().st_size > 10_000
+    assert (tiny_sweep / "results" / "phase_map.png").exists()
+
+
+def test_result_records_are_self_describing(tiny_sweep):
+    results = sorted((tiny_sweep / "results" / "runs").rglob("result.json"))
+    assert len(results) == 8
+    for path in results:
+        record = json.loads(path.read_text())
+        assert record["parameters"]["seed"] in (11, 12)
+        assert record["lammps_version"].startswith("22 Jul 2025")
+        assert record["fit"]["response"] in ("quasi-elastic", "anomalous", "undetermined")
+        assert len(record["profile"]["d_r"]) == len(record["profile"]["r"])
+        assert (path.parent / "profile.png").exists() and (path.parent / "profile.nc").exists()
+
+
+def test_unchanged_sweep_does_nothing(tiny_sweep):
+    assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}
+
+
+def test_only_new_points_run(tiny_sweep, tmp_path):
+    more = write_config(tmp_path / "more.yaml", sweep={"inflation": [10.0, 20.0, 30.0]})
+    assert planned_jobs(tiny_sweep, "--configfile", str(more)) == {
+        "inflate": 4, "analyse": 4, "phase_map": 1, "report": 1}
+    seeds = write_config(tmp_path / "seeds.yaml", sweep={"seeds": [11, 12, 13]})
+    assert planned_jobs(tiny_sweep, "--configfile", str(seeds)) == {
+        "pack": 2, "inflate": 4, "analyse": 4, "phase_map": 1, "report": 1}
+
+
+def test_changes_that_do_not_affect_a_point_do_not_rerun_it(tiny_sweep, tmp_path):
+    ranks = write_config(tmp_path / "ranks.yaml", lammps={"ranks": 2, "mpi": "mpirun"})
+    assert planned_jobs(tiny_sweep, "--configfile", str(ranks)) == {}
+    shells = write_config(tmp_path / "shells.yaml", analysis={"shell_width": 0.8})
+    assert planned_jobs(tiny_sweep, "--configfile", str(shells)) == {
+        "analyse": 8, "phase_map": 1, "report": 1}
+
+
+def test_sigkill_half_way_then_rerun_finishes_without_touching_finished_outputs(tmp_path):
+    workdir = make_copy(tmp_path / "wf")
+    shutil.copy(TINY, workdir / "tiny.yaml")
+    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", "--configfile", "tiny.yaml"]
+    proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    runs = workdir / "results" / "runs"
+    deadline = time.time() + 600
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if len(list(runs.rglob("result.json"))) >= 3:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the sweep finished before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    finished = sorted(runs.rglob("result.json"))
+    assert 3 <= len(finished) < 8
+    before = checksums([p for r in finished for p in (r, r.parent / "profile.nc", r.parent / "run.json")])
+    snakemake(workdir, "--configfile", "tiny.yaml")
+    assert checksums(before) == before
+    assert len(list(runs.rglob("result.json"))) == 8
+    assert (workdir / "results" / "phase_map.nc").exists()
+    assert planned_jobs(workdir, "--configfile", "tiny.yaml") == {}
+
+
+def test_failed_lammps_run_fails_its_job_only(tmp_path):
+    workdir = make_copy(tmp_path / "wf")
+    config = write_config(workdir / "two.yaml", sweep={"k_n": [2000.0]})
+    packs = [f"results/runs/n_atoms~500/k_n~2000/phi~0.6500/drag_ratio~0.0035/seed~{s}/pack/pack.json"
+             for s in (11, 12)]
+    snakemake(workdir, *packs, "--configfile", "two.yaml")
+    broken = workdir / Path(packs[0]).parent / "state.data"
+    broken.write_text("this is not a LAMMPS data file\n")
+    proc = snakemake(workdir, "--configfile", str(config), "--keep-going", check=False)
+    assert proc.returncode != 0
+    failed = workdir / Path(packs[0]).parent.parent
+    for inflation in ("10.00", "30.00"):
+        log = (failed / f"inflation~{inflation}" / "log.lammps").read_text()
+        assert "ERROR" in log
+        assert "ERROR" in (failed / f"inflation~{inflation}" / "inflate.log").read_text()
+        assert not (failed / f"inflation~{inflation}" / "result.json").exists()
+    with xr.open_dataset(workdir / "results" / "phase_map.partial.nc") as ds:
+        assert ds.attrs["incomplete"] == "true"
+        missing = json.loads(ds.attrs["missing_runs"])
+        assert len(missing) == 2 and all("seed~11" in m for m in missing)
+        assert list(ds.seed.values) == [12]
+        assert np.isfinite(ds.kappa.values).all()
+    assert not (workdir / "results" / "phase_map.nc").exists()
