@@ -19,6 +19,7 @@ import xarray as xr
 import yaml
 
 from conftest import REPO
+from kappamap.sweep import protocol_id
 
 pytestmark = pytest.mark.workflow
 
@@ -73,6 +74,13 @@ def write_config(path: Path, **overrides) -> Path:
             config[section] = values
     path.write_text(yaml.safe_dump(config))
     return path
+
+
+def simulation_defaults() -> dict:
+    """The simulation section as the workflow sees it: config/config.yaml merged with tiny.yaml."""
+    merged = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["simulation"]
+    merged.update(yaml.safe_load(TINY.read_text()).get("simulation", {}))
+    return merged
 
 
 def checksums(paths) -> dict[str, str]:
@@ -171,6 +179,13 @@ def test_only_new_points_run(tiny_sweep, tmp_path):
         "pack": 2, "inflate": 4, "analyse": 4, "phase_map": 1, "report": 1}
 
 
+def test_protocol_change_adds_runs_and_keeps_the_old_ones(tiny_sweep, tmp_path):
+    tighter = write_config(tmp_path / "tighter.yaml", simulation={"force_tolerance": 5.0e-8})
+    assert planned_jobs(tiny_sweep, "--configfile", str(tighter)) == {
+        "pack": 4, "inflate": 8, "analyse": 8, "phase_map": 1, "report": 1}
+    assert len(list((tiny_sweep / "results" / "runs").glob("protocol~*"))) == 1
+
+
 def test_changes_that_do_not_affect_a_point_do_not_rerun_it(tiny_sweep, tmp_path):
     ranks = write_config(tmp_path / "ranks.yaml", lammps={"ranks": 2, "mpi": "mpirun"})
     assert planned_jobs(tiny_sweep, "--configfile", str(ranks)) == {}
@@ -209,7 +224,8 @@ def test_sigkill_half_way_then_rerun_finishes_without_touching_finished_outputs(
 def test_failed_lammps_run_fails_its_job_only(tmp_path):
     workdir = make_copy(tmp_path / "wf")
     config = write_config(workdir / "two.yaml", sweep={"k_n": [2000.0]})
-    packs = [f"results/runs/n_atoms~500/k_n~2000/phi~0.6500/drag_ratio~0.0035/seed~{s}/pack/pack.json"
+    root = f"results/runs/protocol~{protocol_id(simulation_defaults())}"
+    packs = [f"{root}/n_atoms~500/k_n~2000/phi~0.6500/drag_ratio~0.0035/seed~{s}/pack/pack.json"
              for s in (11, 12)]
     snakemake(workdir, *packs, "--configfile", "two.yaml")
     broken = workdir / Path(packs[0]).parent / "state.data"
@@ -229,3 +245,12 @@ def test_failed_lammps_run_fails_its_job_only(tmp_path):
         assert list(ds.seed.values) == [12]
         assert np.isfinite(ds.kappa.values).all()
     assert not (workdir / "results" / "phase_map.nc").exists()
+
+
+def test_runs_command_names_the_workflow_files(tiny_sweep):
+    kappamap = Path(sys.executable).parent / "kappamap"
+    out = subprocess.run([str(kappamap), "runs", "--configfile", str(TINY)], capture_output=True, text=True,
+                         check=True)
+    listed = sorted(out.stdout.split())
+    made = sorted(str(p.relative_to(tiny_sweep)) for p in (tiny_sweep / "results" / "runs").rglob("result.json"))
+    assert listed == made

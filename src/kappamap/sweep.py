@@ -10,7 +10,9 @@ parsed back: aggregation reads the parameters stored in each run's record.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -122,3 +124,14 @@ def read_extra_points(path: str | Path | None) -> pd.DataFrame | None:
     if not path:
         return None
     return pd.read_csv(path, sep="\t", comment="#")
+
+
+def protocol_id(simulation: Mapping[str, Any]) -> str:
+    """Short fingerprint of the fixed simulation parameters (8 hex digits).
+
+    Runs made with different protocols (tolerances, damping, step limits, ...)
+    live in different directories, so changing the protocol never overwrites
+    what an earlier protocol computed.
+    """
+    canonical_json = json.dumps({k: simulation[k] for k in sorted(simulation)}, sort_keys=True)
+    return hashlib.sha256(canonical_json.encode()).hexdigest()[:8]

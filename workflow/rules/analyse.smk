@@ -7,15 +7,15 @@ rule analyse:
         after=rules.inflate.output.dump,
         record=rules.inflate.output.record,
     output:
-        profile="results/runs/{point}/inflation~{inflation}/profile.nc",
-        result="results/runs/{point}/inflation~{inflation}/result.json",
+        profile=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/profile.nc",
+        result=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/result.json",
         figure=report(
-            "results/runs/{point}/inflation~{inflation}/profile.png",
+            f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/profile.png",
             category="Runs",
             caption="../report/run.rst",
         ),
     log:
-        "results/runs/{point}/inflation~{inflation}/analyse.log",
+        f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/analyse.log",
     conda:
         "../../envs/kappamap.yaml"
     threads: 1

@@ -5,16 +5,19 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
-from kappamap.sweep import read_extra_points, run_table
+from kappamap.sweep import protocol_id, read_extra_points, run_table
 
 min_version("9.0")
 
 
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
 
+WORKDIR = Path.cwd()
 LAMMPS_DIR = str(Path(workflow.basedir) / "workflow" / "lammps")
 RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
+# one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
+RUN_ROOT = f"results/runs/protocol~{protocol_id(config['simulation'])}"
 POINT = "n_atoms~[^/]+/k_n~[^/]+/phi~[^/]+/drag_ratio~[^/]+/seed~[^/]+"
 
 
@@ -57,32 +60,34 @@ def inflation_value(wildcards):
 
 def run_files(name):
     """One file per run of the sweep, e.g. run_files('result.json')."""
-    return [f"results/runs/{run_id}/{name}" for run_id in RUNS.index]
+    return [f"{RUN_ROOT}/{run_id}/{name}" for run_id in RUNS.index]
 
 
 def write_partial_phase_map():
     """After a failed job (with --keep-going), map the runs that did finish.
 
     The regular phase map needs every run; this writes
-    results/phase_map.partial.nc (and its summary and report) from the results
-    that exist, listing the missing runs and where their logs are.
+    results/phase_map.partial.nc (and its summary) from the results that
+    exist, listing the missing runs and where their logs are.
     """
     from kappamap.phasemap import write_partial
 
-    done = [
-        run_id
-        for run_id in RUNS.index
-        if Path(f"results/runs/{run_id}/result.json").exists()
-    ]
-    missing = [run_id for run_id in RUNS.index if run_id not in done]
+    # hooks may run in another current directory: use the one the workflow started in.
+    # (plain loops: names local to a hook are not visible inside comprehensions here)
+    done, missing = [], {}
+    for run_id in RUNS.index:
+        result = WORKDIR / RUN_ROOT / run_id / "result.json"
+        if result.exists():
+            done.append(result)
+        else:
+            missing[run_id] = f"{RUN_ROOT}/{run_id}"
     if not done:
         return
-    paths = write_partial(
-        [f"results/runs/{run_id}/result.json" for run_id in done],
-        {run_id: f"results/runs/{run_id}" for run_id in missing},
-        "results",
-        config,
-    )
+    try:
+        paths = write_partial(done, missing, WORKDIR / "results", config)
+    except Exception as error:  # a hook must not hide the original failure
+        print(f"kappamap: could not write the partial phase map: {error!r}")
+        return
     print(
         f"kappamap: {len(missing)} run(s) failed or did not finish; "
         f"a phase map of the {len(done)} finished runs is in {paths[0]}"
@@ -92,7 +97,7 @@ def write_partial_phase_map():
 # Snakemake's own lock survives a SIGKILL and then blocks the next run until
 # `--unlock`; the default profile turns it off (nolock) and this guard, which
 # knows whether its owner is still alive, keeps two sweeps out of one directory.
-GUARD = Path(".snakemake/kappamap.pid")
+GUARD = WORKDIR / ".snakemake" / "kappamap.pid"
 
 
 def claim_workdir():

@@ -5,12 +5,12 @@
 
 rule pack:
     output:
-        dump="results/runs/{point}/pack/state.dump",
-        data="results/runs/{point}/pack/state.data",
-        record="results/runs/{point}/pack/pack.json",
+        dump=f"{RUN_ROOT}/{{point}}/pack/state.dump",
+        data=f"{RUN_ROOT}/{{point}}/pack/state.data",
+        record=f"{RUN_ROOT}/{{point}}/pack/pack.json",
     log:
-        lammps="results/runs/{point}/pack/log.lammps",
-        script="results/runs/{point}/pack/pack.log",
+        lammps=f"{RUN_ROOT}/{{point}}/pack/log.lammps",
+        script=f"{RUN_ROOT}/{{point}}/pack/pack.log",
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
@@ -31,11 +31,11 @@ rule inflate:
         dump=rules.pack.output.dump,
         record=rules.pack.output.record,
     output:
-        dump="results/runs/{point}/inflation~{inflation}/state.dump",
-        record="results/runs/{point}/inflation~{inflation}/run.json",
+        dump=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/state.dump",
+        record=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/run.json",
     log:
-        lammps="results/runs/{point}/inflation~{inflation}/log.lammps",
-        script="results/runs/{point}/inflation~{inflation}/inflate.log",
+        lammps=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/log.lammps",
+        script=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/inflate.log",
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]

@@ -1,0 +1,26 @@
+# The paper's cases at its size, N = 42876 = 35^3 + 1 (Charan, Moshe, Procaccia;
+# ../shared/paper/NOTES.md):
+#   k_n = 2e5,  phi = 0.70,  30 %   quasi-elastic in the paper
+#   k_n = 2000, phi = 0.647, 10 %   kappa = 0.887 in the paper
+#   k_n = 2000, phi = 0.647, 30 %   (the text's variant of the same figure)
+#   k_n = 2000, phi = 0.649, 30 %   kappa = 0.669 in the paper
+# with three seeds each.  The grid below gives the phi = 0.647 cases; the
+# other two come from config/paper_points.tsv.  Cost estimate: README,
+# "Paper scale".  Run one point, e.g.
+#   snakemake --cores 2 --configfile config/paper.yaml \
+#       $(kappamap runs --configfile config/paper.yaml --match 'k_n~2000/phi~0.6470' --file result.json | head -1)
+# or everything with `snakemake --cores 2 --configfile config/paper.yaml`.
+sweep:
+  n_atoms: [42876]
+  k_n: [2000.0]
+  phi: [0.647]
+  inflation: [10.0, 30.0]
+  drag_ratio: [0.0035]
+  seeds: [1, 2, 3]
+  n_seeds: 0
+extra_points: config/paper_points.tsv
+lammps:
+  ranks: 2
+resources:
+  pack_runtime: 600
+  inflate_runtime: 300

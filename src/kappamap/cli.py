@@ -1,0 +1,192 @@
+"""Console script ``kappamap``.
+
+Each subcommand is one ``_register_<name>(subparsers)`` function that adds its
+parser and sets ``func``; add a new one to ``SUBCOMMANDS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+__all__ = ["main", "build_parser", "SUBCOMMANDS", "json_safe"]
+
+#: Units of the FitResult fields printed by ``kappamap fit``.
+FIT_UNITS: dict[str, str] = {
+    "kappa2": "1/lj length^2", "kappa2_err": "1/lj length^2", "kappa2_lo": "1/lj length^2",
+    "kappa2_hi": "1/lj length^2", "kappa2_search_min": "1/lj length^2",
+    "kappa2_search_max": "1/lj length^2",
+    "kappa": "1/lj length", "kappa_err": "1/lj length", "kappa_lo": "1/lj length",
+    "kappa_hi": "1/lj length",
+    "d0": "lj length", "d0_err": "lj length", "d0_classical": "lj length",
+    "d0_classical_err": "lj length", "r_min_fit": "lj length", "r_max_fit": "lj length",
+    "r_in": "lj length", "r_out": "lj length",
+}
+
+
+def json_safe(obj: Any) -> Any:
+    """Recursively replace NaN and +-inf floats by None (JSON null)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def _register_profile(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("profile", help="shell-averaged radial displacement profile -> netCDF",
+                       description="Match BEFORE and AFTER dumps by atom id and write the "
+                                   "shell-averaged radial displacement profile (netCDF).")
+    p.add_argument("before", help="dump before inflation")
+    p.add_argument("after", help="dump after inflation and relaxation")
+    p.add_argument("--out", required=True, help="output profile .nc")
+    p.add_argument("--shell-width", type=float, default=None,
+                   help="shell width [lj length] (default 1.0)")
+    p.add_argument("--r-out", type=float, default=None,
+                   help="wall radius [lj length] (default: estimated from the before dump)")
+    p.add_argument("--centre-id", type=int, default=1, help="atom id of the centre sphere")
+    p.add_argument("--slab-half-width", type=float, default=None,
+                   help="half thickness of the stored z = 0 slab [lj length] (default 0.5)")
+    p.set_defaults(func=_cmd_profile)
+
+
+def _cmd_profile(args: argparse.Namespace) -> int:
+    from kappamap.profile import (DEFAULT_SHELL_WIDTH, DEFAULT_SLAB_HALF_WIDTH, profile_dataset,
+                                  write_profile)
+
+    ds = profile_dataset(
+        args.before, args.after,
+        shell_width=args.shell_width if args.shell_width is not None else DEFAULT_SHELL_WIDTH,
+        r_out=args.r_out, centre_id=args.centre_id,
+        slab_half_width=(args.slab_half_width if args.slab_half_width is not None
+                         else DEFAULT_SLAB_HALF_WIDTH),
+    )
+    write_profile(ds, args.out)
+    return 0
+
+
+def _register_fit(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit", help="fit classical and screened models to a profile",
+                       description="Fit both models to a profile .nc and classify the response.")
+    p.add_argument("profile", help="profile .nc written by 'kappamap profile'")
+    p.add_argument("--json", action="store_true", help="print one JSON object (NaN -> null)")
+    p.add_argument("--out", default=None, help="also write the JSON object to this file")
+    p.add_argument("--min-count", type=int, default=None,
+                   help="smallest particle count of a usable shell (default "
+                        "kappamap.fit.DEFAULT_MIN_COUNT = 10)")
+    p.add_argument("--r-min", type=float, default=None,
+                   help="inner end of the fitted range [lj length] (default r_in)")
+    p.add_argument("--r-max", type=float, default=None,
+                   help="outer end of the fitted range [lj length] (default r_out)")
+    p.add_argument("--kappa-max", type=float, default=None,
+                   help="search |kappa| <= this [1/lj length] (default pi / (2 shell spacing))")
+    p.add_argument("--no-inflate", action="store_true",
+                   help="do not scale errors by sqrt(chi2/dof) when it exceeds 1")
+    p.set_defaults(func=_cmd_fit)
+
+
+def _format_table(d: dict[str, Any]) -> str:
+    lines = []
+    width = max(len(k) for k in d)
+    for k, v in d.items():
+        if k == "r_used":
+            continue
+        if isinstance(v, float):
+            val = f"{v:.6g}"
+        else:
+            val = str(v)
+        if isinstance(v, (bool, str)):
+            unit = ""
+        else:
+            unit = FIT_UNITS.get(k, "dimensionless")
+        lines.append(f"{k:<{width}}  {val:>14}  {unit}".rstrip())
+    return "\n".join(lines)
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from kappamap.fit import DEFAULT_MIN_COUNT, fit_dataset
+    from kappamap.profile import read_profile
+
+    ds = read_profile(args.profile)
+    min_count = DEFAULT_MIN_COUNT if args.min_count is None else args.min_count
+    opts: dict[str, Any] = {"min_count": min_count, "r_min": args.r_min,
+                            "r_max": args.r_max, "inflate_errors": not args.no_inflate}
+    if args.kappa_max is not None:
+        opts["kappa2_bounds"] = (-args.kappa_max**2, args.kappa_max**2)
+    res = fit_dataset(ds, **opts)
+    d = res.to_dict()
+    text = json.dumps(json_safe(d), allow_nan=False)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        print(_format_table(d))
+    return 0
+
+
+#: Subcommand registrars, in help order.
+
+
+def _register_runs(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "runs",
+        help="list the runs of a configuration (their result paths), e.g. to target one point",
+        description="Print one line per run of the sweep: the path of one of its files "
+                    "under results/runs/protocol~ID/..., as the workflow names it.",
+    )
+    p.add_argument("--configfile", nargs="*", default=[], help="config files merged over config/config.yaml")
+    p.add_argument("--match", action="append", default=[],
+                   help="only runs whose id contains this text (repeatable; all must match)")
+    p.add_argument("--file", default="result.json", help="file of the run to print (default result.json)")
+    p.set_defaults(func=_cmd_runs)
+
+
+def _cmd_runs(args: argparse.Namespace) -> int:
+    from kappamap.config import load_config
+    from kappamap.sweep import protocol_id, read_extra_points, run_table
+
+    config = load_config(args.configfile)
+    runs = run_table(config["sweep"], read_extra_points(config.get("extra_points")))
+    root = f"results/runs/protocol~{protocol_id(config['simulation'])}"
+    for run_id in runs.index:
+        if all(m in run_id for m in args.match):
+            print(f"{root}/{run_id}/{args.file}")
+    return 0
+
+
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _register_profile,
+    _register_fit,
+    _register_runs,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``kappamap`` argument parser with every subcommand of ``SUBCOMMANDS``."""
+    parser = argparse.ArgumentParser(
+        prog="kappamap",
+        description="kappamap: displacement profiles and model fits of inflation runs, "
+                    "and the run list of a sweep.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in SUBCOMMANDS:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``kappamap`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
