@@ -7,8 +7,9 @@
 # with three seeds each.  The grid below gives the phi = 0.647 cases; the
 # other two come from config/paper_points.tsv.  Cost estimate: README,
 # "Paper scale".  Run one point, e.g.
-#   snakemake --cores 2 --configfile config/paper.yaml \
-#       $(kappamap runs --configfile config/paper.yaml --match 'k_n~2000/phi~0.6470' --file result.json | head -1)
+#   snakemake --cores 2 $(kappamap runs --configfile config/paper.yaml \
+#       --match k_n~2000/phi~0.6470 --match seed~1/) --configfile config/paper.yaml
+# (targets go before --configfile, which takes every path that follows it)
 # or everything with `snakemake --cores 2 --configfile config/paper.yaml`.
 sweep:
   n_atoms: [42876]

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import ctypes
+import shutil
+import subprocess
+import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -25,14 +28,14 @@ def lammps_library():
 
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = dict(n_atoms=400, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=7)
+TINY_PACK = dict(n_atoms=400, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=7)
 
 
 @pytest.fixture(scope="session")
 def tiny_pack(tmp_path_factory):
     """(record, directory) of a relaxed 400-sphere packing (k_n = 2000, phi = 0.65)."""
     out = tmp_path_factory.mktemp("pack")
-    record = run_packing(PackParams(**TINY), out, out / "log.lammps")
+    record = run_packing(PackParams(**TINY_PACK), out, out / "log.lammps")
     return record, out
 
 
@@ -43,3 +46,37 @@ def tiny_run(tiny_pack, tmp_path_factory):
     out = tmp_path_factory.mktemp("inflation")
     record = run_inflation(pack_record, 30.0, pack_dir, out, out / "log.lammps")
     return record, pack_dir, out
+
+
+TINY = REPO / "tests" / "config" / "tiny.yaml"
+WORKFLOW_FILES = ("Snakefile", "workflow", "scripts", "config", "envs", "profiles")
+
+
+def make_copy(path: Path) -> Path:
+    """A copy of the workflow (not of results) in ``path``."""
+    path.mkdir(parents=True, exist_ok=True)
+    for name in WORKFLOW_FILES:
+        source = REPO / name
+        if source.is_dir():
+            shutil.copytree(source, path / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(source, path / name)
+    return path
+
+
+def snakemake(workdir: Path, *args: str, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+
+@pytest.fixture(scope="session")
+def tiny_sweep(tmp_path_factory):
+    """Working directory of one complete local run of the tiny sweep."""
+    workdir = make_copy(tmp_path_factory.mktemp("sweep"))
+    shutil.copy(TINY, workdir / "tiny.yaml")
+    snakemake(workdir, "--configfile", "tiny.yaml")
+    return workdir

@@ -18,33 +18,10 @@ import pytest
 import xarray as xr
 import yaml
 
-from conftest import REPO
+from conftest import REPO, TINY, make_copy, snakemake
 from kappamap.sweep import protocol_id
 
 pytestmark = pytest.mark.workflow
-
-TINY = REPO / "tests" / "config" / "tiny.yaml"
-WORKFLOW_FILES = ("Snakefile", "workflow", "scripts", "config", "envs", "profiles")
-
-
-def make_copy(path: Path) -> Path:
-    """A copy of the workflow (not of results) in ``path``."""
-    path.mkdir(parents=True, exist_ok=True)
-    for name in WORKFLOW_FILES:
-        source = REPO / name
-        if source.is_dir():
-            shutil.copytree(source, path / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy(source, path / name)
-    return path
-
-
-def snakemake(workdir: Path, *args: str, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
-    return proc
 
 
 def planned_jobs(workdir: Path, *args: str) -> dict[str, int]:
@@ -85,14 +62,6 @@ def simulation_defaults() -> dict:
 
 def checksums(paths) -> dict[str, str]:
     return {str(p): hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths}
-
-
-@pytest.fixture(scope="module")
-def tiny_sweep(tmp_path_factory):
-    workdir = make_copy(tmp_path_factory.mktemp("sweep"))
-    shutil.copy(TINY, workdir / "tiny.yaml")
-    snakemake(workdir, "--configfile", "tiny.yaml")
-    return workdir
 
 
 def test_lint_and_snakefmt_pass():

@@ -70,7 +70,10 @@ class Launcher:
         if mpi == "auto":
             mpi = "srun" if os.environ.get("SLURM_JOB_ID") else "mpirun"
         if mpi == "srun":
-            return ["srun", "--ntasks", str(self.ranks)]
+            # srun needs the PMI flavour of the MPI library: MPICH of the mpich wheel
+            # speaks PMI-2; a cluster may set another through SLURM_MPI_TYPE
+            flavour = os.environ.get("SLURM_MPI_TYPE", "pmi2")
+            return ["srun", f"--mpi={flavour}", "--ntasks", str(self.ranks)]
         if mpi == "mpirun":
             return [_sibling_or_path("mpirun", self.lmp), "-np", str(self.ranks)]
         raise ValueError(f"unknown MPI launcher {self.mpi!r}")
@@ -207,7 +210,11 @@ def run_lammps(launcher: Launcher, script: Path, variables: Mapping[str, object]
     """
     cmd = launcher.command(script, variables, log)
     start = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=lammps_environment())
+    env = lammps_environment()
+    # Snakemake exports OMP_NUM_THREADS = the job's threads; LAMMPS would then
+    # report ranks x threads "procs" although only -sf omp styles use threads
+    env["OMP_NUM_THREADS"] = str(max(1, launcher.omp_threads))
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     text = Path(log).read_text() if Path(log).exists() else ""
     errors = error_lines(text) or error_lines(proc.stdout + proc.stderr)

@@ -165,7 +165,7 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
     }
 
 
-def _stage_summary(out: Path, run: LammpsRun, stage: str) -> dict[str, Any]:
+def _stage_summary(out: Path, run: LammpsRun, stage: str, launcher: Launcher) -> dict[str, Any]:
     stats = json.loads((out / "stage.json").read_text())
     converged = stats["max_force"] < stats["f_tol"] and stats["ke_per_sphere"] < stats["ke_tol"]
     timing = run.stages[stage]
@@ -178,7 +178,9 @@ def _stage_summary(out: Path, run: LammpsRun, stage: str) -> dict[str, Any]:
         "loop_seconds": timing.loop_seconds,
         "lammps_wall_seconds": run.wall_seconds,
         "lammps_loop_seconds": run.loop_seconds,
-        "mpi_procs": timing.procs,
+        "lammps_procs": timing.procs,
+        "mpi_ranks": launcher.ranks,
+        "omp_threads": launcher.omp_threads,
     }
 
 
@@ -204,7 +206,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
         "seed": int(p.seed), **_common_variables(p, out, templates, p.max_steps),
     }
     run = run_lammps(launcher, templates / "pack.in", variables, log)
-    relax = _stage_summary(out, run, "relax")
+    relax = _stage_summary(out, run, "relax", launcher)
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
     dump = read_dump(out / "state.dump")
@@ -262,7 +264,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
         **_common_variables(p, out, templates, steps),
     }
     run = run_lammps(launcher, templates / "inflate.in", variables, log)
-    relax = _stage_summary(out, run, "relax")
+    relax = _stage_summary(out, run, "relax", launcher)
     after = read_dump(out / "state.dump")
     _check_masses(after)
     state = measure_state(after, p.r_out, p.k_n, p.health_tolerance)

@@ -58,6 +58,25 @@ def inflation_value(wildcards):
     )
 
 
+def lammps_resources(kind):
+    """Resources of a LAMMPS rule ("pack" or "inflate").
+
+    Locally `threads` (= ranks) reserves the cores.  Under SLURM each rank is one
+    task with one CPU; with more than one rank the `mpi` resource makes the
+    executor start the script itself, which then launches the ranks with srun.
+    """
+    ranks = config["lammps"]["ranks"]
+    resources = {
+        "mem_mb": config["resources"][f"{kind}_mem_mb"],
+        "runtime": config["resources"][f"{kind}_runtime"],
+        "tasks": ranks,
+        "cpus_per_task": max(1, config["lammps"]["omp_threads"]),
+    }
+    if ranks > 1:
+        resources["mpi"] = "srun"
+    return resources
+
+
 def run_files(name):
     """One file per run of the sweep, e.g. run_files('result.json')."""
     return [f"{RUN_ROOT}/{run_id}/{name}" for run_id in RUNS.index]

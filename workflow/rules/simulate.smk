@@ -1,6 +1,8 @@
 # Simulation stage: one packing per point, one inflation per run.
 # How LAMMPS is launched (config "lammps") is read by the scripts, not passed as
-# params, so that changing it triggers no rerun.
+# params, so that changing it triggers no rerun.  Resources: `threads` = ranks
+# reserves the cores locally; under SLURM one task per rank (tasks, cpus_per_task),
+# and `mpi` makes the executor start the script itself, which launches the ranks.
 
 
 rule pack:
@@ -15,9 +17,7 @@ rule pack:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
     resources:
-        mem_mb=config["resources"]["pack_mem_mb"],
-        runtime=config["resources"]["pack_runtime"],
-        tasks=config["lammps"]["ranks"],
+        **lammps_resources("pack"),
     params:
         pack=pack_params,
         lammps_dir=LAMMPS_DIR,
@@ -40,9 +40,7 @@ rule inflate:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
     resources:
-        mem_mb=config["resources"]["inflate_mem_mb"],
-        runtime=config["resources"]["inflate_runtime"],
-        tasks=config["lammps"]["ranks"],
+        **lammps_resources("inflate"),
     params:
         inflation=inflation_value,
         max_steps=config["simulation"]["max_steps_inflate"],
