@@ -31,9 +31,10 @@ def cluster():
     start = subprocess.run(["bash", str(REPO / "tests" / "slurm" / "start-cluster.sh")], capture_output=True,
                            text=True, timeout=900)
     assert start.returncode == 0, f"SLURM test cluster did not start:\n{start.stdout}\n{start.stderr}"
-    plugin = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "-e", f"{REPO}[slurm]"],
-                            capture_output=True, text=True, timeout=900)
-    assert plugin.returncode == 0, plugin.stderr
+    # the executor plugin comes with the "slurm" extra, which `make test` installs;
+    # when the test was asked for, a missing plugin is an error, not a skip
+    import snakemake_executor_plugin_slurm  # noqa: F401
+
     return True
 
 

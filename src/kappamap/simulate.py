@@ -212,6 +212,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     dump = read_dump(out / "state.dump")
     _check_masses(dump)
     state = measure_state(dump, p.r_out, p.k_n, p.health_tolerance)
+    state["all_masses_one"] = True  # _check_masses raised otherwise
     return {
         "kappamap_version": __version__,
         "lammps_version": run.version,
@@ -268,6 +269,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     after = read_dump(out / "state.dump")
     _check_masses(after)
     state = measure_state(after, p.r_out, p.k_n, p.health_tolerance)
+    state["all_masses_one"] = True  # _check_masses raised otherwise
     net_before = contact_network(before.positions, before.column("radius"), p.r_out)
     net_after = contact_network(after.positions, after.column("radius"), p.r_out)
     broken, made = contact_changes(net_before, net_after, before.ids, after.ids)
