@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_simulation.py
 	$(BIN)/python bench/bench_analysis.py
 	$(BIN)/python bench/bench_workflow.py
+	$(BIN)/python bench/bench_parallel.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -4,7 +4,7 @@
 # Numbers in YAML: write 2.0e+5 or 200000 (PyYAML reads "2e5" as a string).
 
 sweep:
-  n_atoms: [3000]
+  n_atoms: [4000]
   k_n: [2000.0, 20000.0, 200000.0]     # lj force / lj length^1.5
   phi: [0.65, 0.70]                     # dimensionless
   inflation: [10.0, 30.0]               # percent of the centre sphere's radius
