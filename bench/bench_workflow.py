@@ -5,12 +5,12 @@
    ensembles: wall time and peak memory (target <= 60 s, <= 1 GiB). The records
    are synthetic copies of one real record from a tiny run, with their
    coordinates changed.
-3. Throughput of a small real sweep with --cores 2 against --cores 1 on the same
-   points (target >= 1.85x).
+3. Throughput of real default-sweep points (N = 4000, k_n = 2e5) with --cores 2
+   against --cores 1 on the same points (target >= 1.85x).
 
 Prints the figures and writes bench/results/workflow.json.
 
-    python bench/bench_workflow.py [--skip-throughput]
+    python bench/bench_workflow.py [--skip-throughput | --only-throughput]
 """
 
 from __future__ import annotations
@@ -96,16 +96,17 @@ def aggregation_benchmark(work: Path, template: dict) -> dict:
                                                                "aggregate_target_mib": 1024}
 
 
-def throughput_benchmark(work: Path) -> dict:
-    config = {"sweep": {"n_atoms": [800], "k_n": [2000.0, 200000.0], "phi": [0.65], "inflation": [10.0, 30.0],
-                        "drag_ratio": [0.0035], "seeds": [1, 2, 3, 4], "n_seeds": 0}}
+def throughput_benchmark(work: Path, n_atoms: int, seeds: int) -> dict:
+    """Default-sweep points (k_n 2e5, phi 0.65 and 0.70, +10 % and +30 %) with 1 and 2 cores."""
+    config = {"sweep": {"n_atoms": [n_atoms], "k_n": [200000.0], "phi": [0.65, 0.70], "inflation": [10.0, 30.0],
+                        "drag_ratio": [0.0035], "seeds": list(range(1, seeds + 1)), "n_seeds": 0}}
     figures = {}
     for cores in (1, 2):
         wf = workflow_copy(work / f"cores{cores}")
         (wf / "bench.yaml").write_text(yaml.safe_dump(config))
         figures[cores] = snakemake(wf, "--cores", str(cores), "--configfile", "bench.yaml")
-    runs = 16
-    return {"throughput_runs": runs, "cores1_s": figures[1], "cores2_s": figures[2],
+    runs = 2 * 2 * seeds
+    return {"throughput_n_atoms": n_atoms, "throughput_runs": runs, "cores1_s": figures[1], "cores2_s": figures[2],
             "cores1_runs_per_min": 60 * runs / figures[1], "cores2_runs_per_min": 60 * runs / figures[2],
             "speedup_2_over_1": figures[1] / figures[2], "speedup_target": 1.85}
 
@@ -113,22 +114,26 @@ def throughput_benchmark(work: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-throughput", action="store_true")
+    parser.add_argument("--only-throughput", action="store_true")
+    parser.add_argument("--throughput-n", type=int, default=4000, help="spheres per packing (default sweep: 4000)")
+    parser.add_argument("--throughput-seeds", type=int, default=2)
     parser.add_argument("--output", type=Path, default=OUT / "workflow.json")
     args = parser.parse_args()
     figures: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        figures |= dag_benchmark(work)
-        print(json.dumps(figures), flush=True)
-        # one real record to copy: a tiny run
-        tiny = workflow_copy(work / "tiny")
-        shutil.copy(REPO / "tests" / "config" / "tiny.yaml", tiny / "tiny.yaml")
-        snakemake(tiny, "--cores", "2", "--configfile", "tiny.yaml")
-        template = json.loads(next((tiny / "results" / "runs").rglob("result.json")).read_text())
-        figures |= aggregation_benchmark(work, template)
-        print(json.dumps(figures), flush=True)
+        if not args.only_throughput:
+            figures |= dag_benchmark(work)
+            print(json.dumps(figures), flush=True)
+            # one real record to copy: a tiny run
+            tiny = workflow_copy(work / "tiny")
+            shutil.copy(REPO / "tests" / "config" / "tiny.yaml", tiny / "tiny.yaml")
+            snakemake(tiny, "--cores", "2", "--configfile", "tiny.yaml")
+            template = json.loads(next((tiny / "results" / "runs").rglob("result.json")).read_text())
+            figures |= aggregation_benchmark(work, template)
+            print(json.dumps(figures), flush=True)
         if not args.skip_throughput:
-            figures |= throughput_benchmark(work)
+            figures |= throughput_benchmark(work, args.throughput_n, args.throughput_seeds)
     for key, value in figures.items():
         print(f"{key:32s} {value:.4g}" if isinstance(value, float) else f"{key:32s} {value}")
     args.output.parent.mkdir(parents=True, exist_ok=True)
