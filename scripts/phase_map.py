@@ -3,16 +3,14 @@
 from pathlib import Path
 
 from kappamap.logs import log_to_file
-from kappamap.phasemap import build_phase_map, build_summary, read_records, write_netcdf
+from kappamap.phasemap import build_phase_map, build_summary, fit_options, read_records, write_netcdf
 
 sm = snakemake  # noqa: F821  (injected by Snakemake)
 log = log_to_file(sm.log[0], "kappamap.phase_map")
 records = read_records(sm.input.results)
 log.info("combining %d run records", len(records))
 write_netcdf(build_phase_map(records, config=sm.config), sm.output.phase_map)
-analysis = sm.params.analysis
-fit_options = {k: analysis[k] for k in ("min_count", "r_min", "r_max")}
-write_netcdf(build_summary(records, fit_options=fit_options), sm.output.summary)
+write_netcdf(build_summary(records, fit_options=fit_options(sm.params.analysis)), sm.output.summary)
 log.info("wrote %s and %s", sm.output.phase_map, sm.output.summary)
 # a complete map supersedes the partial one of an earlier failed sweep
 for stale in ("phase_map.partial.nc", "phase_map_summary.partial.nc"):

@@ -16,7 +16,7 @@ from kappamap.report import (
 sm = snakemake  # noqa: F821  (injected by Snakemake)
 log = log_to_file(sm.log[0], "kappamap.report")
 with xr.open_dataset(sm.input.phase_map) as phase_map, xr.open_dataset(sm.input.summary) as summary:
-    save_figure(phase_map_figure(summary, phase_map), sm.output.figure)
+    save_figure(phase_map_figure(summary), sm.output.figure)
     save_figure(ensemble_profiles_figure(summary), sm.output.ensembles)
     page = html_report(summary, phase_map, [sm.output.figure, sm.output.ensembles], CLASSIFICATION_RULE)
 Path(sm.output.html).write_text(page)

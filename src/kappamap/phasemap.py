@@ -83,6 +83,14 @@ FLAGS = {
 }
 
 
+FIT_OPTION_KEYS = ("min_count", "r_min", "r_max")
+
+
+def fit_options(analysis: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The fit options (:func:`kappamap.fit.fit_profile`) of a config's ``analysis`` section."""
+    return {k: v for k, v in (analysis or {}).items() if k in FIT_OPTION_KEYS}
+
+
 def _get(record: Mapping[str, Any], path: tuple[str, ...]) -> Any:
     value: Any = record
     for key in path:
@@ -346,8 +354,7 @@ def write_partial(result_paths: list[str | Path], missing: Mapping[str, str], ou
     note = {"incomplete": "true", "missing_runs": json.dumps(dict(missing), sort_keys=True)}
     phase_map = build_phase_map(records, config=config)
     phase_map.attrs.update(note)
-    fit_options = {k: v for k, v in (config or {}).get("analysis", {}).items() if k in ("min_count", "r_min", "r_max")}
-    summary = build_summary(records, fit_options=fit_options)
+    summary = build_summary(records, fit_options=fit_options((config or {}).get("analysis")))
     summary.attrs.update(note)
     paths = [out_dir / "phase_map.partial.nc", out_dir / "phase_map_summary.partial.nc"]
     write_netcdf(phase_map, paths[0])

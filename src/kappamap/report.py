@@ -31,7 +31,7 @@ def _label(value: float) -> str:
     return f"{value:g}"
 
 
-def phase_map_figure(summary: xr.Dataset, phase_map: xr.Dataset) -> Figure:
+def phase_map_figure(summary: xr.Dataset) -> Figure:
     """Ensemble phase map: one panel per (n_atoms, drag_ratio, inflation), k_n across, phi up.
 
     Cell colour is the fraction of seeds classified anomalous; the text gives the

@@ -122,7 +122,7 @@ def _common_variables(p: PackParams, out: Path, templates: Path, max_steps: int)
 
 
 def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float) -> dict[str, Any]:
-    """Contacts, pressures and the health check of one relaxed state.
+    """Contacts, pressures and the health check of one relaxed state (masses checked first).
 
     Parameters
     ----------
@@ -135,6 +135,7 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
     health_tolerance : float
         Accepted relative deviation of the pressure ratio from force balance.
     """
+    _check_masses(dump)
     positions = dump.positions
     radii = dump.column("radius")
     network = contact_network(positions, radii, r_out)
@@ -162,6 +163,7 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
         "n_wall_contacts": int(len(network.wall)),
         "mean_overlap": float(np.mean(network.overlap)) if len(network.overlap) else 0.0,
         "mean_overlap_reff": mean_overlap_reff,
+        "all_masses_one": True,  # _check_masses raised otherwise
     }
 
 
@@ -209,10 +211,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     relax = _stage_summary(out, run, "relax", launcher)
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
-    dump = read_dump(out / "state.dump")
-    _check_masses(dump)
-    state = measure_state(dump, p.r_out, p.k_n, p.health_tolerance)
-    state["all_masses_one"] = True  # _check_masses raised otherwise
+    state = measure_state(read_dump(out / "state.dump"), p.r_out, p.k_n, p.health_tolerance)
     return {
         "kappamap_version": __version__,
         "lammps_version": run.version,
@@ -267,9 +266,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     run = run_lammps(launcher, templates / "inflate.in", variables, log)
     relax = _stage_summary(out, run, "relax", launcher)
     after = read_dump(out / "state.dump")
-    _check_masses(after)
     state = measure_state(after, p.r_out, p.k_n, p.health_tolerance)
-    state["all_masses_one"] = True  # _check_masses raised otherwise
     net_before = contact_network(before.positions, before.column("radius"), p.r_out)
     net_after = contact_network(after.positions, after.column("radius"), p.r_out)
     broken, made = contact_changes(net_before, net_after, before.ids, after.ids)
