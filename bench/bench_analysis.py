@@ -6,7 +6,8 @@ radial displacement field (kappa = 0.5, d0 = 0.04 at r_in = 0.65) plus
 Gaussian per-particle noise; the two dumps are written with every column the
 workflow writes, at %.17g, into a temporary directory.  Timed on one core
 (BLAS/OpenMP threads set to 1): reading both dumps, the profile, the two
-fits (one ``fit_dataset`` call fits both models), and the totals.
+fits (one ``fit_dataset`` call fits both models), the totals, and the non-affine
+displacement D2min of every sphere (cutoff 2.0 lj length).
 
 Run:  .venv/bin/python bench/bench_analysis.py   (writes bench/results/analysis.json)
 """
@@ -30,6 +31,7 @@ import pandas as pd  # noqa: E402
 from kappamap.dump import read_dump, write_dump  # noqa: E402
 from kappamap.fit import fit_dataset  # noqa: E402
 from kappamap.models import d0_from_amplitude, screened_model  # noqa: E402
+from kappamap.plasticity import non_affine  # noqa: E402
 from kappamap.profile import profile_dataset  # noqa: E402
 
 N = 42876
@@ -96,6 +98,7 @@ def main() -> dict:
         t_read, (db, da) = best_of(lambda: (read_dump(before), read_dump(after)))
     t_profile, ds = best_of(lambda: profile_dataset(db, da, r_out=R_OUT))
     t_fit, res = best_of(lambda: fit_dataset(ds))
+    t_d2min, nonaffine = best_of(lambda: non_affine(db.positions, da.positions, 2.0))
     results = {
         "n_atoms": N,
         "dump_megabytes_both": round(size_mb, 1),
@@ -105,6 +108,8 @@ def main() -> dict:
         "total_profile_plus_fits_s": t_profile + t_fit,
         "total_including_read_s": t_read + t_profile + t_fit,
         "target_profile_plus_fits_s": 2.0,
+        "d2min_s": t_d2min,
+        "d2min_median_neighbours": float(np.median(nonaffine.n_neighbours)),
         "timing": f"best of {REPEATS}, one core (OMP/BLAS threads = 1)",
         "kappa_true": KAPPA2**0.5,
         "kappa_fit": res.kappa,

@@ -36,3 +36,4 @@ analysis:
   min_count: 10
   r_min: null
   r_max: null
+  d2min_cutoff: 2.0                     # lj length, neighbours of the non-affine D2min

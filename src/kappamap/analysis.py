@@ -9,6 +9,7 @@ import numpy as np
 
 from .dump import read_dump
 from .fit import fit_dataset
+from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
 from .profile import profile_dataset, write_profile
 
@@ -26,7 +27,8 @@ def run_title(record: dict[str, Any]) -> str:
 
 def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, profile_path: str | Path,
                 figure_path: str | Path, shell_width: float = 1.0, min_count: int = 10,
-                r_min: float | None = None, r_max: float | None = None) -> dict[str, Any]:
+                r_min: float | None = None, r_max: float | None = None,
+                d2min_cutoff: float = 2.0, centre_id: int = 1) -> dict[str, Any]:
     """Profile and fit one run; write its profile (netCDF) and figure; return the result record.
 
     Parameters
@@ -41,16 +43,20 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
         Shell width [lj length].
     min_count, r_min, r_max
         Fit options (see :func:`kappamap.fit.fit_profile`); r in lj length.
+    d2min_cutoff : float
+        Neighbour cutoff of D2min [lj length] (see :mod:`kappamap.plasticity`).
+    centre_id : int
+        Atom id of the inflated centre sphere.
 
     Returns
     -------
     dict
-        ``record`` plus ``fit`` (the fit result) and ``profile`` (its arrays,
-        ``r_out``, ``r_in``, ``shell_width``).
+        ``record`` plus ``fit`` (the fit result), ``profile`` (its arrays,
+        ``r_out``, ``r_in``, ``shell_width``) and ``plasticity`` (D2min summaries).
     """
     r_out = float(record["derived"]["r_out"])
     before_dump, after_dump = read_dump(before), read_dump(after)
-    ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out)
+    ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out, centre_id=centre_id)
     for name in ("n_atoms", "k_n", "phi", "drag_ratio", "seed"):
         ds.attrs[name] = record["parameters"][name]
     ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
@@ -67,4 +73,8 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
                          for name in PROFILE_VARIABLES if name in ds.variables}
     result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width))
+    # the dumps are sorted by id (checked by profile_dataset), so rows match
+    nonaffine = non_affine(before_dump.positions, after_dump.positions, d2min_cutoff)
+    result["plasticity"] = {"d2min_cutoff": float(d2min_cutoff),
+                            **non_affine_summary(nonaffine, exclude=before_dump.ids == centre_id)}
     return result

@@ -70,6 +70,10 @@ VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
                                       "contact damping ratio at the mean delta R_eff of the packing"),
     "gamma_drag": (("derived", "gamma_drag"), "lj mass / lj time", "fix viscous coefficient"),
     "timestep": (("derived", "dt"), "lj time", "time step"),
+    "d2min_mean": (("plasticity", "d2min_mean"), "lj length^2",
+                   "mean non-affine displacement D2min of the inflation (centre excluded)"),
+    "nonaffine_fraction": (("plasticity", "nonaffine_fraction_median"), "dimensionless",
+                           "median over spheres of D2min / sum of squared relative displacements"),
     "final_max_force": (("inflation", "final_max_force"), "lj force", "largest force after the re-relaxation"),
     "pack_final_max_force": (("pack", "final_max_force"), "lj force", "largest force after the packing's relaxation"),
     "steps": (("inflation", "steps"), "time steps", "steps of the re-relaxation"),
@@ -98,6 +102,12 @@ def _get(record: Mapping[str, Any], path: tuple[str, ...]) -> Any:
             return None
         value = value[key]
     return value
+
+
+def _seed_mean(members: list[Mapping[str, Any]], path: tuple[str, ...]) -> float:
+    """Mean over seeds of one record value; NaN where no seed recorded it."""
+    values = [float(v) for v in (_get(m, path) for m in members) if v is not None]
+    return float(np.nanmean(values)) if values and np.isfinite(values).any() else float("nan")
 
 
 def _coordinates(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -273,6 +283,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
             pressure=float(np.mean([m["pack"]["pressure_wall"] for m in members])),
             contact_number=float(np.mean([m["pack"]["contact_number"] for m in members])),
             contacts_changed=float(np.mean([m["inflation"]["contacts_changed"] for m in members])),
+            contact_damping_ratio_typical=_seed_mean(members, ("derived", "contact_damping_ratio_typical")),
+            nonaffine_fraction=_seed_mean(members, ("plasticity", "nonaffine_fraction_median")),
             sem_method=ens["sem_method"],
         )
         rows.append(row)
@@ -299,6 +311,9 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         "pressure": ("lj pressure", "seed mean of the wall pressure before inflation"),
         "contact_number": ("dimensionless", "seed mean of the contact number (no rattlers)"),
         "contacts_changed": ("dimensionless", "seed mean of contacts broken plus made"),
+        "contact_damping_ratio_typical": ("dimensionless", "seed mean of the contact damping ratio at the mean "
+                                                           "delta R_eff"),
+        "nonaffine_fraction": ("dimensionless", "seed mean of the median non-affine fraction"),
         "ensemble_r": ("lj length", "shell centre"),
         "ensemble_d_r": ("lj length", "count-weighted seed mean of the radial displacement"),
         "ensemble_d_r_sem": ("lj length", "standard error of ensemble_d_r"),

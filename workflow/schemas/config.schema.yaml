@@ -217,6 +217,13 @@ properties:
         type: [number, "null"]
         exclusiveMinimum: 0
         default: null
+      d2min_cutoff:
+        description: Neighbour cutoff of the non-affine displacement D2min (in the state before inflation).
+        unit: lj length
+        type: number
+        exclusiveMinimum: 0
+        maximum: 10
+        default: 2.0
   resources:
     description: Scheduler resources per LAMMPS job (an executor such as SLURM uses them).
     unit: "-"
