@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -102,7 +103,7 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         assert dict(ds.sizes) == {"n_atoms": 1, "k_n": 2, "phi": 1, "drag_ratio": 1, "inflation": 2, "seed": 2}
         for name in ("kappa", "kappa_err", "kappa2", "delta_bic", "response", "d0", "pressure",
                      "contact_number", "contacts_changed", "contact_damping_ratio", "converged",
-                     "final_max_force", "healthy"):
+                     "final_max_force", "healthy", "d2min_mean", "nonaffine_fraction"):
             assert name in ds, name
             assert ds[name].attrs.get("units") and ds[name].attrs.get("long_name"), name
         for name in ds.coords:
@@ -115,12 +116,36 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         # stiffness sets the pressure at fixed phi, and the seeds are on their own axis
         p = ds.pressure.mean(["seed", "inflation"]).squeeze()
         assert float(p.sel(k_n=2e5) / p.sel(k_n=2000.0)) == pytest.approx(100.0, rel=0.2)
+        # a larger inflation moves the same packing further from affine
+        d2 = ds.d2min_mean.squeeze()
+        assert (d2.sel(inflation=30.0) > d2.sel(inflation=10.0)).all()
+        assert ((ds.nonaffine_fraction >= 0) & (ds.nonaffine_fraction <= 1)).all()
     with xr.open_dataset(tiny_sweep / "results" / "phase_map_summary.nc") as summary:
         assert (summary.n_seeds.values == 2).all()
         assert "ensemble_d_r" in summary and summary.attrs["ensemble_sem_method"] == "pooled"
         assert set(np.unique(summary.response.values)) <= {0, 1, 2}
-    assert (tiny_sweep / "results" / "report.html").stat().st_size > 10_000
-    assert (tiny_sweep / "results" / "phase_map.png").exists()
+    page = (tiny_sweep / "results" / "report.html").read_text()
+    assert len(page) > 10_000
+    # the gallery links every run's figure by a path that resolves from the page, labelled with units
+    links = re.findall(r'<a href="([^"]+profile\.png)"', page)
+    assert len(links) == 8 and all((tiny_sweep / "results" / link).exists() for link in links)
+    assert page.count("lj force/lj length^1.5") >= 8
+    for name in ("phase_map", "ensemble_profiles", "kappa_scatter"):
+        for suffix in (".png", ".pdf"):
+            assert (tiny_sweep / "results" / (name + suffix)).stat().st_size > 1000, name + suffix
+
+
+def test_snakemake_report_holds_the_phase_map_and_labelled_run_figures(tiny_sweep):
+    snakemake(tiny_sweep, "--configfile", "tiny.yaml", "--report", "results/report.zip")
+    with zipfile.ZipFile(tiny_sweep / "results" / "report.zip") as archive:
+        names = archive.namelist()
+        report_text = "".join(archive.read(n).decode(errors="ignore") for n in names
+                              if n.endswith((".html", ".js")))
+    for figure in ("phase_map.png", "ensemble_profiles.png", "kappa_scatter.png"):
+        assert any(n.endswith(figure) for n in names), figure
+    assert sum(n.endswith("profile.png") for n in names) == 8
+    for label in ("Phase map", "Runs", "inflation [%]", "k_n [lj force/lj length^1.5]"):
+        assert label in report_text, label
 
 
 def test_result_records_are_self_describing(tiny_sweep):
@@ -132,6 +157,8 @@ def test_result_records_are_self_describing(tiny_sweep):
         assert record["lammps_version"].startswith("22 Jul 2025")
         assert record["fit"]["response"] in ("quasi-elastic", "anomalous", "undetermined")
         assert len(record["profile"]["d_r"]) == len(record["profile"]["r"])
+        assert record["plasticity"]["d2min_cutoff"] == 2.0
+        assert record["plasticity"]["d2min_spheres"] > 0.8 * (record["parameters"]["n_atoms"] - 1)
         assert (path.parent / "profile.png").exists() and (path.parent / "profile.nc").exists()
 
 

@@ -102,9 +102,64 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
     return fig
 
 
+SCATTER_AXES = (
+    ("pressure", "wall pressure before inflation [lj pressure]", "log"),
+    ("contact_damping_ratio_typical", "contact damping ratio at the mean overlap [dimensionless]", "log"),
+    ("nonaffine_fraction", "median non-affine fraction D2min / sum |du|^2 [dimensionless]", "linear"),
+)
+"""Quantities kappa is plotted against: (variable, axis label, scale)."""
+
+
+def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
+    """kappa [1/lj length] against pressure, contact damping ratio and non-affine fraction.
+
+    Small dots are single seeds, large points with error bars the seed
+    ensembles; the colour is the class.  A black cross marks a seed whose
+    relaxation did not converge.  A quantity missing from the records is
+    stated on its panel, not left blank.
+    """
+    fig = Figure(figsize=(5.0 * len(SCATTER_AXES), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(SCATTER_AXES), squeeze=False)[0]
+    seeds = phase_map.to_dataframe().reset_index()
+    seeds = seeds[np.isfinite(seeds["kappa"])]
+    ensembles = summary[["kappa", "kappa_err", "response"]
+                        + [name for name, _, _ in SCATTER_AXES if name in summary]].to_dataframe().reset_index()
+    ensembles = ensembles[np.isfinite(ensembles["kappa"])]
+    for ax, (name, label, scale) in zip(axes, SCATTER_AXES):
+        ax.set_xlabel(label, fontsize=8)
+        ax.set_ylabel("kappa [1 / lj length]")
+        if name not in seeds or not np.isfinite(seeds[name]).any():
+            ax.text(0.5, 0.5, f"{name} not recorded", ha="center", va="center", transform=ax.transAxes)
+            continue
+        for code, colour in RESPONSE_COLOURS.items():
+            one = seeds[seeds["response"] == code]
+            ax.scatter(one[name], one["kappa"], s=10, color=colour, alpha=0.5, linewidths=0)
+            ens = ensembles[ensembles["response"] == code] if name in ensembles else ensembles.iloc[:0]
+            ax.errorbar(ens[name], ens["kappa"], yerr=ens["kappa_err"], fmt="o", ms=6, color=colour, mec="k",
+                        capsize=2, label=f"{RESPONSE_NAMES[code]} (ensemble)")
+        unconverged = seeds[seeds["converged"] == 0]
+        ax.scatter(unconverged[name], unconverged["kappa"], marker="x", s=25, color="k", label="not converged")
+        values = seeds[name][np.isfinite(seeds[name])]
+        if scale == "log" and (values > 0).all():
+            ax.set_xscale("log")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("kappa of every seed (dots) and of the seed ensembles (points with errors), coloured by class")
+    return fig
+
+
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> None:
     """Save a figure to ``path`` (format from the suffix)."""
     fig.savefig(path, dpi=dpi)
+
+
+def gallery_html(entries: list[tuple[str, str]]) -> str:
+    """Thumbnails linking to the per-run figures: (relative path, label) pairs."""
+    cells = "".join(
+        f'<figure style="display:inline-block;margin:4px;width:300px"><a href="{html.escape(src)}">'
+        f'<img src="{html.escape(src)}" loading="lazy" style="width:100%"></a>'
+        f'<figcaption style="font-size:70%">{html.escape(label)}</figcaption></figure>'
+        for src, label in entries)
+    return cells or "<p>no run figures</p>"
 
 
 def _png_base64(path: str | Path) -> str:
@@ -131,8 +186,9 @@ def _table(ds: xr.Dataset, names: list[str]) -> str:
 
 
 def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | Path],
-                classification_rule: str) -> str:
-    """A self-contained HTML page: the figures, the ensemble table, the non-converged runs."""
+                classification_rule: str, gallery: list[tuple[str, str]] | None = None) -> str:
+    """An HTML page: the figures (embedded), the ensemble table, the non-converged runs, and a
+    gallery of the per-run figures (linked by their paths relative to the page)."""
     n_runs = int(np.isfinite(phase_map.steps).sum())
     not_converged = phase_map.converged.where(phase_map.converged == 0).to_dataframe().dropna()
     unhealthy = phase_map.healthy.where(phase_map.healthy == 0).to_dataframe().dropna()
@@ -156,5 +212,7 @@ LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities 
 {_table(summary, columns)}
 <h2>Runs that did not converge (kept in the map, flagged)</h2><ul>{flagged}</ul>
 <h2>Runs that failed the pressure-ratio health check</h2><ul>{sick}</ul>
+<h2>Per-run profiles</h2>
+{gallery_html(gallery or [])}
 </body></html>
 """

@@ -13,6 +13,7 @@ rule analyse:
             f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/profile.png",
             category="Runs",
             caption="../report/run.rst",
+            labels=run_labels,
         ),
     log:
         f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/analyse.log",

@@ -58,6 +58,19 @@ def inflation_value(wildcards):
     )
 
 
+def run_labels(wildcards):
+    """Labels of a run's figure in the Snakemake report: its parameters, with units."""
+    row = RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"]
+    return {
+        "N": str(int(row.n_atoms)),
+        "k_n [lj force/lj length^1.5]": f"{row.k_n:g}",
+        "phi": f"{row.phi:g}",
+        "drag ratio": f"{row.drag_ratio:g}",
+        "inflation [%]": f"{row.inflation:g}",
+        "seed": str(int(row.seed)),
+    }
+
+
 def lammps_resources(kind):
     """Resources of a LAMMPS rule ("pack" or "inflate").
 

@@ -25,6 +25,9 @@ rule report:
     input:
         phase_map=rules.phase_map.output.phase_map,
         summary=rules.phase_map.output.summary,
+        # the gallery links each run's figure and labels it from the run's record
+        run_figures=run_files("profile.png"),
+        run_results=run_files("result.json"),
     output:
         html="results/report.html",
         figure=report(
@@ -37,6 +40,16 @@ rule report:
             category="Phase map",
             caption="../report/ensembles.rst",
         ),
+        scatter=report(
+            "results/kappa_scatter.png",
+            category="Phase map",
+            caption="../report/kappa_scatter.rst",
+        ),
+        pdfs=[
+            "results/phase_map.pdf",
+            "results/ensemble_profiles.pdf",
+            "results/kappa_scatter.pdf",
+        ],
     log:
         "results/logs/report.log",
     conda:
