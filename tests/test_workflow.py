@@ -113,6 +113,8 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         assert json.loads(ds.attrs["config"])["sweep"]["n_atoms"] == [500]
         assert np.isfinite(ds.pressure.values).all() and (ds.pressure.values > 0).all()
         assert (ds.converged.values == 1).all()
+        run_dirs = ds.run_dir.values.ravel()
+        assert all((tiny_sweep / d / "result.json").exists() for d in run_dirs)
         # stiffness sets the pressure at fixed phi, and the seeds are on their own axis
         p = ds.pressure.mean(["seed", "inflation"]).squeeze()
         assert float(p.sel(k_n=2e5) / p.sel(k_n=2000.0)) == pytest.approx(100.0, rel=0.2)

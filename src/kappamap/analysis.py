@@ -17,12 +17,19 @@ PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
 
 
+def parameter_label(n_atoms: int, k_n: float, phi: float, inflation: float, drag_ratio: float, seed: int,
+                    converged: bool) -> str:
+    """A run's parameters with their units, e.g. for a figure title (inflation in percent)."""
+    return (f"N = {int(n_atoms)}, k_n = {k_n:g} lj force/lj length^1.5, phi = {phi:g}, "
+            f"inflation {inflation:g} %, drag ratio {drag_ratio:g}, seed {int(seed)}"
+            + ("" if converged else "  [NOT CONVERGED]"))
+
+
 def run_title(record: dict[str, Any]) -> str:
     """Figure title with the run's parameters and their units."""
     p = record["parameters"]
-    return (f"N = {p['n_atoms']}, k_n = {p['k_n']:g} lj force/lj length^1.5, phi = {p['phi']:g}, "
-            f"inflation {record['inflation']['inflation_percent']:g} %, drag ratio {p['drag_ratio']:g}, "
-            f"seed {p['seed']}" + ("" if record.get("converged") else "  [NOT CONVERGED]"))
+    return parameter_label(p["n_atoms"], p["k_n"], p["phi"], record["inflation"]["inflation_percent"],
+                           p["drag_ratio"], p["seed"], bool(record.get("converged")))
 
 
 def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, profile_path: str | Path,

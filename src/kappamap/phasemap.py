@@ -129,6 +129,7 @@ def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
     response = _get(record, ("fit", "response"))
     row["response"] = RESPONSE_CODES.get(response, RESPONSE_CODES["undetermined"])
     row["lammps_version"] = record.get("lammps_version", "unknown")
+    row["run_dir"] = str(record.get("run_dir", ""))
     return row
 
 
@@ -185,6 +186,8 @@ def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, A
     for name in FLAGS:
         ds[name] = _flag_variable(ds[name].where(ds[name] >= 0), ["false", "true"], f"run {name}")
     ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response")
+    ds["run_dir"] = ds["run_dir"].fillna("").astype(str)
+    ds["run_dir"].attrs.update(long_name="directory of the run's files, as read (empty: no run)")
     _annotate(ds)
     ds.attrs.update(
         title="kappamap phase map: quasi-elastic versus anomalous response",
@@ -333,8 +336,13 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
 
 
 def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Read result records (JSON) from ``paths``."""
-    return [json.loads(Path(p).read_text()) for p in paths]
+    """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from."""
+    records = []
+    for path in paths:
+        record = json.loads(Path(path).read_text())
+        record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
+        records.append(record)
+    return records
 
 
 def write_netcdf(ds: xr.Dataset, path: str | Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import os
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,18 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> None:
     """Save a figure to ``path`` (format from the suffix)."""
     fig.savefig(path, dpi=dpi)
+
+
+def run_gallery(phase_map: xr.Dataset, page_dir: str | Path) -> list[tuple[str, str]]:
+    """(path of the run's figure relative to ``page_dir``, parameter label) of every run in the map."""
+    from .analysis import parameter_label
+
+    table = phase_map[["run_dir", "converged"]].to_dataframe().reset_index()
+    table = table[table["run_dir"] != ""]
+    return [(os.path.relpath(Path(row.run_dir) / "profile.png", page_dir),
+             parameter_label(row.n_atoms, row.k_n, row.phi, row.inflation, row.drag_ratio, row.seed,
+                             row.converged == 1))
+            for row in table.itertuples()]
 
 
 def gallery_html(entries: list[tuple[str, str]]) -> str:

@@ -25,9 +25,6 @@ rule report:
     input:
         phase_map=rules.phase_map.output.phase_map,
         summary=rules.phase_map.output.summary,
-        # the gallery links each run's figure and labels it from the run's record
-        run_figures=run_files("profile.png"),
-        run_results=run_files("result.json"),
     output:
         html="results/report.html",
         figure=report(
