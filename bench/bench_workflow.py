@@ -1,16 +1,19 @@
 """Benchmark of the workflow layer.
 
-1. DAG of a 10^4-run sweep: wall time of ``snakemake -n`` (target <= 30 s).
+1. DAG of a 10^4-run sweep: wall time of ``snakemake -n`` (target <= 30 s), median
+   of 3, beside the same DAG shape built from bare shell rules (Snakemake's own
+   cost per job).
 2. Aggregation of 10^4 per-run records into the phase map and the seed
    ensembles: wall time and peak memory (target <= 60 s, <= 1 GiB). The records
    are synthetic copies of one real record from a tiny run, with their
    coordinates changed.
-3. Throughput of real default-sweep points (N = 4000, k_n = 2e5) with --cores 2
-   against --cores 1 on the same points (target >= 1.85x).
+3. Throughput of the whole default sweep (config/config.yaml, about 30 min) with
+   --cores 2 against --cores 1 (target >= 1.85x); --throughput-subset times only
+   its k_n = 2e5 points.
 
 Prints the figures and writes bench/results/workflow.json.
 
-    python bench/bench_workflow.py [--skip-throughput | --only-throughput]
+    python bench/bench_workflow.py [--skip-throughput | --only-throughput] [--throughput-subset]
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import argparse
 import json
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -47,15 +51,47 @@ def snakemake(workdir: Path, *args: str) -> float:
     return time.perf_counter() - start
 
 
-def dag_benchmark(work: Path) -> dict:
-    wf = workflow_copy(work / "dag")
-    sweep = {"sweep": {"n_atoms": [500], "k_n": [1000.0 * 2**i for i in range(10)],
-                       "phi": [0.60 + 0.01 * i for i in range(10)],
+BIG_SWEEP = {"sweep": {"n_atoms": [500], "k_n": [1000.0 * 2**i for i in range(10)],
+                       "phi": [round(0.60 + 0.01 * i, 2) for i in range(10)],
                        "inflation": [5.0 + 5 * i for i in range(10)], "drag_ratio": [0.0035],
                        "seeds": list(range(1, 11)), "n_seeds": 0}}
-    (wf / "big.yaml").write_text(yaml.safe_dump(sweep))
-    seconds = snakemake(wf, "-n", "--quiet", "rules", "--cores", "2", "--configfile", "big.yaml")
-    return {"dag_runs": 10_000, "dag_packings": 1000, "dag_dry_run_s": seconds, "dag_target_s": 30}
+
+# The same DAG shape (1000 packings -> 10^4 inflations -> 10^4 analyses -> 1 target) with
+# bare shell rules: what Snakemake itself costs per job, whatever the rules carry.
+BARE_SNAKEFILE = """
+PACKS = [f"p{i}" for i in range(1000)]
+INFLATIONS = [f"i{j}" for j in range(10)]
+rule all:
+    input: expand("r/{p}/{i}/result.json", p=PACKS, i=INFLATIONS)
+rule pack:
+    output: "r/{p}/pack.data"
+    shell: "touch {output}"
+rule inflate:
+    input: "r/{p}/pack.data"
+    output: "r/{p}/{i}/run.json"
+    shell: "touch {output}"
+rule analyse:
+    input: "r/{p}/{i}/run.json"
+    output: "r/{p}/{i}/result.json"
+    shell: "touch {output}"
+"""
+
+
+def dag_benchmark(work: Path, repeats: int = 3) -> dict:
+    """``snakemake -n`` of a 10^4-run sweep, and of a bare workflow with the same jobs (median of repeats)."""
+    wf = workflow_copy(work / "dag")
+    (wf / "big.yaml").write_text(yaml.safe_dump(BIG_SWEEP))
+    bare = work / "bare"
+    bare.mkdir()
+    (bare / "Snakefile").write_text(BARE_SNAKEFILE)
+    ours, floor = [], []
+    for _ in range(repeats):
+        ours.append(snakemake(wf, "-n", "--quiet", "rules", "--cores", "2", "--configfile", "big.yaml"))
+        floor.append(snakemake(bare, "-n", "--quiet", "rules", "--cores", "2"))
+    return {"dag_runs": 10_000, "dag_packings": 1000, "dag_jobs": 21_003,
+            "dag_dry_run_s": statistics.median(ours), "dag_dry_run_all_s": ours,
+            "dag_bare_jobs": 21_001, "dag_bare_dry_run_s": statistics.median(floor), "dag_bare_dry_run_all_s": floor,
+            "dag_target_s": 30}
 
 
 AGGREGATE = """
@@ -96,17 +132,28 @@ def aggregation_benchmark(work: Path, template: dict) -> dict:
                                                                "aggregate_target_mib": 1024}
 
 
-def throughput_benchmark(work: Path, n_atoms: int, seeds: int) -> dict:
-    """Default-sweep points (k_n 2e5, phi 0.65 and 0.70, +10 % and +30 %) with 1 and 2 cores."""
-    config = {"sweep": {"n_atoms": [n_atoms], "k_n": [200000.0], "phi": [0.65, 0.70], "inflation": [10.0, 30.0],
-                        "drag_ratio": [0.0035], "seeds": list(range(1, seeds + 1)), "n_seeds": 0}}
+def throughput_benchmark(work: Path, subset: bool, n_atoms: int, seeds: int) -> dict:
+    """The same points with --cores 1 and --cores 2: the whole default sweep (config/config.yaml), or with
+    ``subset`` only its k_n = 2e5 points (phi 0.65 and 0.70, +10 % and +30 %) with ``seeds`` seeds."""
+    from kappamap.sweep import read_extra_points, run_table
+
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    args: tuple[str, ...] = ()
+    if subset:
+        config["sweep"] |= {"n_atoms": [n_atoms], "k_n": [200000.0], "phi": [0.65, 0.70],
+                            "inflation": [10.0, 30.0], "seeds": list(range(1, seeds + 1)), "n_seeds": 0}
+        args = ("--configfile", "bench.yaml")
+    extra = read_extra_points(REPO / config["extra_points"]) if config.get("extra_points") else None
+    runs = len(run_table(config["sweep"], extra))
     figures = {}
     for cores in (1, 2):
         wf = workflow_copy(work / f"cores{cores}")
-        (wf / "bench.yaml").write_text(yaml.safe_dump(config))
-        figures[cores] = snakemake(wf, "--cores", str(cores), "--configfile", "bench.yaml")
-    runs = 2 * 2 * seeds
-    return {"throughput_n_atoms": n_atoms, "throughput_runs": runs, "cores1_s": figures[1], "cores2_s": figures[2],
+        if subset:
+            (wf / "bench.yaml").write_text(yaml.safe_dump({"sweep": config["sweep"]}))
+        figures[cores] = snakemake(wf, "--cores", str(cores), *args)
+    return {"throughput_sweep": "k_n = 2e5 subset" if subset else "default sweep (config/config.yaml)",
+            "throughput_n_atoms": config["sweep"]["n_atoms"], "throughput_runs": runs,
+            "cores1_s": figures[1], "cores2_s": figures[2],
             "cores1_runs_per_min": 60 * runs / figures[1], "cores2_runs_per_min": 60 * runs / figures[2],
             "speedup_2_over_1": figures[1] / figures[2], "speedup_target": 1.85}
 
@@ -115,8 +162,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-throughput", action="store_true")
     parser.add_argument("--only-throughput", action="store_true")
-    parser.add_argument("--throughput-n", type=int, default=4000, help="spheres per packing (default sweep: 4000)")
-    parser.add_argument("--throughput-seeds", type=int, default=2)
+    parser.add_argument("--throughput-subset", action="store_true",
+                        help="time only the k_n = 2e5 points of the default sweep (about 3 min instead of 30)")
+    parser.add_argument("--throughput-n", type=int, default=4000, help="spheres per packing of the subset")
+    parser.add_argument("--throughput-seeds", type=int, default=2, help="seeds of the subset")
     parser.add_argument("--output", type=Path, default=OUT / "workflow.json")
     args = parser.parse_args()
     figures: dict = {}
@@ -133,7 +182,7 @@ def main() -> None:
             figures |= aggregation_benchmark(work, template)
             print(json.dumps(figures), flush=True)
         if not args.skip_throughput:
-            figures |= throughput_benchmark(work, args.throughput_n, args.throughput_seeds)
+            figures |= throughput_benchmark(work, args.throughput_subset, args.throughput_n, args.throughput_seeds)
     for key, value in figures.items():
         print(f"{key:32s} {value:.4g}" if isinstance(value, float) else f"{key:32s} {value}")
     args.output.parent.mkdir(parents=True, exist_ok=True)
