@@ -118,9 +118,10 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         # stiffness sets the pressure at fixed phi, and the seeds are on their own axis
         p = ds.pressure.mean(["seed", "inflation"]).squeeze()
         assert float(p.sel(k_n=2e5) / p.sel(k_n=2000.0)) == pytest.approx(100.0, rel=0.2)
-        # a larger inflation moves the same packing further from affine
+        # a larger inflation moves the packings further from affine on average (not in every
+        # packing: an avalanche can be triggered by either inflation)
         d2 = ds.d2min_mean.squeeze()
-        assert (d2.sel(inflation=30.0) > d2.sel(inflation=10.0)).all()
+        assert float(d2.sel(inflation=30.0).mean()) > float(d2.sel(inflation=10.0).mean())
         assert ((ds.nonaffine_fraction >= 0) & (ds.nonaffine_fraction <= 1)).all()
     with xr.open_dataset(tiny_sweep / "results" / "phase_map_summary.nc") as summary:
         assert (summary.n_seeds.values == 2).all()
