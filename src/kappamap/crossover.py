@@ -1,0 +1,247 @@
+"""The crossover pressure: where the fraction of anomalous runs crosses one half.
+
+Along a curve of fixed damping ratio and inflation the runs are indexed by the
+dimensionless pressure ``p = P / k_n`` of their packing.  Each run is a Bernoulli
+trial, anomalous or not.  The probability of an anomalous run is modelled as a
+logistic function of ``x = log10 p``::
+
+    P(anomalous | x) = 1 / (1 + exp(-(a + b x)))
+
+fitted by maximum likelihood (Newton / IRLS on the two parameters, with a
+weak ridge ``ridge * b**2 / 2`` that keeps the fit finite when the classes are
+perfectly separated).  The crossover is where the probability is one half:
+``x* = -a / b``, so ``P*/k_n = 10**x*``.
+
+Its interval comes from a stratified bootstrap over seeds: at every pressure
+point the runs (one per seed) are drawn with replacement, the logistic fit is
+repeated, and the central ``level`` quantiles of ``x*`` give the interval.  A
+replica whose crossover falls outside the sampled range of ``x`` (or whose
+slope has the wrong sign) is not a crossover inside the data; the fraction of
+such replicas is reported, and the interval is then open on that side.
+
+Everything is dimensionless; pressures are ``P / k_n`` (LAMMPS ``units lj``,
+where the Hertz ``k_n`` has the units of a pressure).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["CrossoverResult", "logistic_fit", "crossover_pressure"]
+
+_NAN = math.nan
+
+
+@dataclass(frozen=True)
+class CrossoverResult:
+    """Crossover pressure of one curve (all values dimensionless).
+
+    Attributes
+    ----------
+    p_star : float
+        ``P*/k_n`` where the fitted anomalous probability is one half (NaN when
+        there is no crossover inside the sampled pressures).
+    p_star_lo, p_star_hi : float
+        Bootstrap interval of ``P*/k_n`` at ``level``; NaN on a side where more
+        than ``(1 - level) / 2`` of the replicas have no crossover inside the
+        data (the interval is open there).
+    level : float
+        Confidence level of the interval.
+    slope : float
+        ``b``, the change of the log-odds of "anomalous" per decade of pressure
+        (negative: anomalous at low pressure).
+    n_runs, n_points : int
+        Runs and distinct pressure points used.
+    n_boot : int
+        Bootstrap replicas.
+    outside_fraction : float
+        Fraction of replicas without a crossover inside the sampled range.
+    anomalous_fraction : float
+        Fraction of all runs that are anomalous.
+    reason : str
+        Why ``p_star`` is NaN or the interval is open; empty otherwise.
+    """
+
+    p_star: float = _NAN
+    p_star_lo: float = _NAN
+    p_star_hi: float = _NAN
+    level: float = 0.68
+    slope: float = _NAN
+    n_runs: int = 0
+    n_points: int = 0
+    n_boot: int = 0
+    outside_fraction: float = _NAN
+    anomalous_fraction: float = _NAN
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python dict."""
+        return asdict(self)
+
+
+def logistic_fit(x: ArrayLike, y: ArrayLike, ridge: float = 1e-3,
+                 max_iter: int = 50) -> tuple[float, float]:
+    """Maximum-likelihood logistic regression ``P(y = 1) = 1 / (1 + exp(-(a + b x)))``.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Predictor (here ``log10 P/k_n``), centred internally for stability.
+    y : array_like, shape (n,)
+        Outcomes, 0 or 1.
+    ridge : float
+        Penalty ``ridge * b**2 / 2`` on the slope (not on the intercept), which
+        keeps the fit finite for perfectly separated data.
+    max_iter : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    (a, b) : tuple of float
+        Intercept and slope in the original ``x``.
+    """
+    x = np.asarray(x, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    x0 = float(np.mean(x))
+    xs = np.std(x)
+    xs = float(xs) if xs > 0 else 1.0
+    u = (x - x0) / xs
+    design = np.column_stack([np.ones_like(u), u])
+    beta = np.zeros(2)
+    penalty = np.diag([0.0, ridge / (xs * xs)])  # ridge * b**2 / 2 with b = beta1 / xs
+    for _ in range(max_iter):
+        eta = design @ beta
+        prob = 0.5 * (1.0 + np.tanh(0.5 * eta))  # overflow-free sigmoid
+        weight = prob * (1.0 - prob)
+        gradient = design.T @ (y - prob) - penalty @ beta
+        hessian = design.T @ (design * weight[:, None]) + penalty + 1e-12 * np.eye(2)
+        step = np.linalg.solve(hessian, gradient)
+        beta = beta + step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    b = beta[1] / xs
+    a = beta[0] - b * x0
+    return float(a), float(b)
+
+
+def _crossing(x: NDArray, y: NDArray, ridge: float) -> tuple[float, float]:
+    """(x*, slope) of one logistic fit; x* is NaN when the slope vanishes."""
+    a, b = logistic_fit(x, y, ridge=ridge)
+    return (-a / b if b != 0 else _NAN), b
+
+
+def crossover_pressure(
+    pressure: ArrayLike,
+    anomalous: ArrayLike,
+    point: ArrayLike | None = None,
+    *,
+    level: float = 0.68,
+    n_boot: int = 1000,
+    ridge: float = 1e-3,
+    seed: int = 0,
+) -> CrossoverResult:
+    """Crossover pressure ``P*/k_n`` of one curve, with a bootstrap interval over seeds.
+
+    Parameters
+    ----------
+    pressure : array_like, shape (n_runs,)
+        Dimensionless pressure ``P/k_n`` of each run's packing (> 0; runs with
+        NaN or non-positive values are left out).
+    anomalous : array_like, shape (n_runs,)
+        True where the run is classified anomalous.
+    point : array_like, shape (n_runs,), optional
+        Label of each run's parameter point (runs at one point differ by their
+        seed); the bootstrap resamples within each point.  Default: runs with
+        equal pressure form a point.
+    level : float
+        Confidence level of the interval, in (0, 1).
+    n_boot : int
+        Bootstrap replicas (0: no interval).
+    ridge : float
+        Slope penalty of :func:`logistic_fit`.
+    seed : int
+        Seed of the bootstrap's random generator (results are reproducible).
+
+    Returns
+    -------
+    CrossoverResult
+        Never raises for degenerate data: ``p_star`` is then NaN and ``reason``
+        says why.
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level}")
+    p = np.asarray(pressure, dtype=float).ravel()
+    y = np.asarray(anomalous, dtype=bool).ravel()
+    labels = p if point is None else np.asarray(point).ravel()
+    if not (p.shape == y.shape == labels.shape):
+        raise ValueError(f"pressure, anomalous and point need equal lengths, got "
+                         f"{p.shape}, {y.shape}, {labels.shape}")
+    keep = np.isfinite(p) & (p > 0)
+    p, y, labels = p[keep], y[keep], labels[keep]
+    x = np.log10(p) if len(p) else p
+    _, group = np.unique(labels, return_inverse=True)
+    n_points = int(group.max() + 1) if len(group) else 0
+    base = dict(level=level, n_runs=int(len(p)), n_points=n_points,
+                anomalous_fraction=float(y.mean()) if len(y) else _NAN)
+    if n_points < 2:
+        return CrossoverResult(**base, reason=f"{n_points} pressure point(s): need at least 2")
+    if y.all() or not y.any():
+        which = "every" if y.all() else "no"
+        return CrossoverResult(**base, reason=f"{which} run is anomalous: no crossover inside "
+                                              f"P/k_n = {p.min():.3g} to {p.max():.3g}")
+    x_lo, x_hi = float(x.min()), float(x.max())
+    x_star, slope = _crossing(x, y.astype(float), ridge)
+    inside = math.isfinite(x_star) and x_lo <= x_star <= x_hi
+    result = dict(base, slope=slope, p_star=10.0**x_star if inside else _NAN)
+    reasons = [] if inside else [f"the fitted crossover (log10 P/k_n = {x_star:.3g}) lies outside "
+                                 f"the sampled range [{x_lo:.3g}, {x_hi:.3g}]"]
+    if n_boot <= 0:
+        return CrossoverResult(**result, reason="; ".join(reasons))
+    rng = np.random.default_rng(seed)
+    members = [np.flatnonzero(group == g) for g in range(n_points)]
+    stars = np.empty(n_boot)
+    for k in range(n_boot):
+        idx = np.concatenate([rng.choice(m, size=len(m), replace=True) for m in members])
+        stars[k] = _censored_crossing(x[idx], y[idx], slope, x_lo, x_hi, ridge)
+    outside = float(np.mean(~np.isfinite(stars)))
+    ordered = stars[~np.isnan(stars)]
+    tail = (1.0 - level) / 2.0
+    lo = hi = _NAN
+    if len(ordered):
+        q_lo, q_hi = np.quantile(ordered, [tail, 1.0 - tail], method="inverted_cdf")
+        lo = 10.0**q_lo if math.isfinite(q_lo) else _NAN
+        hi = 10.0**q_hi if math.isfinite(q_hi) else _NAN
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        reasons.append(f"{outside:.0%} of the bootstrap replicas have no crossover inside the sampled "
+                       f"range: the interval is open")
+    return CrossoverResult(**result, p_star_lo=lo, p_star_hi=hi, n_boot=int(n_boot),
+                           outside_fraction=outside, reason="; ".join(reasons))
+
+
+def _censored_crossing(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi: float,
+                       ridge: float) -> float:
+    """log10 P*/k_n of one bootstrap replica, censored to the sampled range.
+
+    A crossover beyond the sampled pressures is +inf or -inf on the side where it
+    lies (so it counts in the quantiles as lying beyond that end); a replica whose
+    slope has the other sign than the full fit's has no crossover of that kind and
+    gives NaN (left out of the quantiles, counted in ``outside_fraction``).
+    """
+    falling = slope < 0  # anomalous at low pressure
+    if y.all() or not y.any():
+        # one class only: the crossover lies beyond the end where the other class would start
+        high_side = y.all() == falling
+        return math.inf if high_side else -math.inf
+    x_star, b = _crossing(x, y.astype(float), ridge)
+    if not math.isfinite(x_star) or np.sign(b) != np.sign(slope):
+        return _NAN
+    if x_star > x_hi:
+        return math.inf
+    if x_star < x_lo:
+        return -math.inf
+    return x_star
