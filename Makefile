@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 sweep: $(STAMP)
-	$(BIN)/snakemake --profile profiles/default
+	$(BIN)/snakemake --profile profiles/local
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -ra

@@ -15,15 +15,15 @@ include: "workflow/rules/phase_map.smk"
 
 
 onstart:
-    claim_workdir()
+    claim()
 
 
 onsuccess:
-    release_workdir()
+    release()
 
 
 onerror:
-    release_workdir()
+    release()
     write_partial_phase_map()
 
 
@@ -33,3 +33,4 @@ rule all:
         "results/phase_map.nc",
         "results/phase_map_summary.nc",
         "results/report.html",
+        missing_run_outputs,

@@ -196,7 +196,7 @@ def test_changes_that_do_not_affect_a_point_do_not_rerun_it(tiny_sweep, tmp_path
 def test_sigkill_half_way_then_rerun_finishes_without_touching_finished_outputs(tmp_path):
     workdir = make_copy(tmp_path / "wf")
     shutil.copy(TINY, workdir / "tiny.yaml")
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", "--configfile", "tiny.yaml"]
+    cmd = [sys.executable, "-m", "snakemake", "--profile", "profiles/local", "--configfile", "tiny.yaml"]
     proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     runs = workdir / "results" / "runs"

@@ -1,7 +1,8 @@
 # Snakemake 9 profile for the SLURM executor plugin
 # (snakemake-executor-plugin-slurm 2.8.x, tested against Debian 12 SLURM 22.05
 # on the one-node test cluster from tests/slurm/start-cluster.sh).
-# Use: snakemake --workflow-profile profiles/slurm   (or --profile profiles/slurm)
+# Use: snakemake --profile profiles/slurm  (nothing else is applied implicitly:
+# the local settings live in profiles/local, not in profiles/default)
 executor: slurm
 jobs: 4
 latency-wait: 10

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
+
+from kappamap.files import InputError, check_input_file, check_output_file, json_safe
 
 __all__ = ["main", "build_parser", "SUBCOMMANDS", "json_safe"]
 
@@ -28,40 +30,41 @@ FIT_UNITS: dict[str, str] = {
 }
 
 
-def json_safe(obj: Any) -> Any:
-    """Recursively replace NaN and +-inf floats by None (JSON null)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
-
-
 def _register_profile(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("profile", help="shell-averaged radial displacement profile -> netCDF",
                        description="Match BEFORE and AFTER dumps by atom id and write the "
-                                   "shell-averaged radial displacement profile (netCDF).")
+                                   "shell-averaged radial displacement profile (netCDF). "
+                                   "A dump with several frames (a trajectory) is read at its LAST "
+                                   "frame; the profile records which frame and timestep were read "
+                                   "(attributes before_frame, after_frame, *_timestep).")
     p.add_argument("before", help="dump before inflation")
     p.add_argument("after", help="dump after inflation and relaxation")
     p.add_argument("--out", required=True, help="output profile .nc")
     p.add_argument("--shell-width", type=float, default=None,
                    help="shell width [lj length] (default 1.0)")
     p.add_argument("--r-out", type=float, default=None,
-                   help="wall radius [lj length] (default: estimated from the before dump)")
-    p.add_argument("--centre-id", type=int, default=1, help="atom id of the centre sphere")
+                   help="wall radius [lj length] (default: estimated from the before dump); "
+                        "refused if it leaves particles outside the shells")
+    p.add_argument("--centre-id", type=int, default=None,
+                   help="atom id of the inflated sphere (default: the one sphere whose radius "
+                        "changed between the dumps)")
     p.add_argument("--slab-half-width", type=float, default=None,
                    help="half thickness of the stored z = 0 slab [lj length] (default 0.5)")
     p.set_defaults(func=_cmd_profile)
 
 
 def _cmd_profile(args: argparse.Namespace) -> int:
+    from kappamap.dump import read_dump
     from kappamap.profile import (DEFAULT_SHELL_WIDTH, DEFAULT_SLAB_HALF_WIDTH, profile_dataset,
                                   write_profile)
 
+    from kappamap.files import check_text_file
+
+    for path, what in ((args.before, "before dump"), (args.after, "after dump")):
+        check_text_file(path, what)
+    check_output_file(args.out, [args.before, args.after])
     ds = profile_dataset(
-        args.before, args.after,
+        read_dump(args.before), read_dump(args.after),
         shell_width=args.shell_width if args.shell_width is not None else DEFAULT_SHELL_WIDTH,
         r_out=args.r_out, centre_id=args.centre_id,
         slab_half_width=(args.slab_half_width if args.slab_half_width is not None
@@ -113,7 +116,15 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from kappamap.fit import DEFAULT_MIN_COUNT, fit_dataset
     from kappamap.profile import read_profile
 
-    ds = read_profile(args.profile)
+    check_input_file(args.profile, "profile")
+    if args.out:
+        check_output_file(args.out, [args.profile])
+    try:
+        ds = read_profile(args.profile)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{args.profile}: not a kappamap profile netCDF file ({exc})") from None
+    if "d_r" not in ds or "r" not in ds.coords:
+        raise InputError(f"{args.profile}: not a kappamap profile (no 'd_r' on coordinate 'r')")
     min_count = DEFAULT_MIN_COUNT if args.min_count is None else args.min_count
     opts: dict[str, Any] = {"min_count": min_count, "r_min": args.r_min,
                             "r_max": args.r_max, "inflate_errors": not args.no_inflate}
@@ -140,9 +151,14 @@ def _register_runs(sub: argparse._SubParsersAction) -> None:
         "runs",
         help="list the runs of a configuration (their result paths), e.g. to target one point",
         description="Print one line per run of the sweep: the path of one of its files "
-                    "under results/runs/protocol~ID/..., as the workflow names it.",
+                    "under results/runs/protocol~ID/..., as the workflow names it. The "
+                    "configuration is read like Snakemake reads it: config/config.yaml of the "
+                    "working directory (or of --directory), merged with --configfile, validated "
+                    "against the workflow's schema.",
     )
     p.add_argument("--configfile", nargs="*", default=[], help="config files merged over config/config.yaml")
+    p.add_argument("-d", "--directory", default=".",
+                   help="the workflow's working directory (default: the current directory)")
     p.add_argument("--match", action="append", default=[],
                    help="only runs whose id contains this text (repeatable; all must match)")
     p.add_argument("--file", default="result.json", help="file of the run to print (default result.json)")
@@ -153,8 +169,10 @@ def _cmd_runs(args: argparse.Namespace) -> int:
     from kappamap.config import load_config
     from kappamap.sweep import protocol_id, read_extra_points, run_table
 
-    config = load_config(args.configfile)
-    runs = run_table(config["sweep"], read_extra_points(config.get("extra_points")))
+    workdir = Path(args.directory)
+    config = load_config(args.configfile, base=workdir / "config" / "config.yaml")
+    extra = config.get("extra_points")
+    runs = run_table(config["sweep"], read_extra_points(workdir / extra if extra else None))
     root = f"results/runs/protocol~{protocol_id(config['simulation'])}"
     for run_id in runs.index:
         if all(m in run_id for m in args.match):
@@ -183,9 +201,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``kappamap`` console script; returns the exit status."""
+    """Entry point of the ``kappamap`` console script; returns the exit status.
+
+    A bad input (missing, empty, binary or malformed file, impossible option)
+    prints one line ``kappamap: error: ...`` naming it and returns 2.
+    """
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except (InputError, OSError) as exc:
+        message = str(exc) if isinstance(exc, InputError) else _os_message(exc)
+        print(f"kappamap {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+def _os_message(exc: OSError) -> str:
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
 
 
 if __name__ == "__main__":  # pragma: no cover

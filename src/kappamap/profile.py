@@ -27,12 +27,14 @@ import xarray as xr
 from numpy.typing import NDArray
 
 from kappamap.dump import Dump, read_dump
+from kappamap.files import InputError, atomic_path
 
 __all__ = [
     "RadialDisplacement",
     "ShellAverage",
     "Slab",
     "radial_displacement",
+    "find_inflated",
     "shell_average",
     "estimate_r_out",
     "z_slab",
@@ -151,8 +153,28 @@ def _as_dump(d: Dump | str | Path) -> Dump:
     return d if isinstance(d, Dump) else read_dump(d)
 
 
+def find_inflated(before: Dump, after: Dump) -> int:
+    """Atom id of the inflated sphere: the one sphere whose ``radius`` differs between the dumps.
+
+    Raises
+    ------
+    InputError
+        If a dump has no ``radius`` column, or not exactly one radius changed.
+    """
+    if "radius" not in before.atoms.columns or "radius" not in after.atoms.columns:
+        raise InputError("the dumps have no 'radius' column to find the inflated sphere; pass its id")
+    if not np.array_equal(before.ids, after.ids):
+        raise InputError("dumps hold different atom ids")
+    changed = before.ids[before.column("radius") != after.column("radius")]
+    if len(changed) != 1:
+        listed = ", ".join(str(i) for i in changed[:5]) + (", ..." if len(changed) > 5 else "")
+        raise InputError(f"{len(changed)} spheres changed radius ({listed or 'none'}); "
+                         "expected exactly one inflated sphere; pass its id")
+    return int(changed[0])
+
+
 def radial_displacement(
-    before: Dump | str | Path, after: Dump | str | Path, centre_id: int = 1
+    before: Dump | str | Path, after: Dump | str | Path, centre_id: int | None = 1
 ) -> RadialDisplacement:
     """Match two dumps by atom id and compute radial displacements.
 
@@ -161,8 +183,8 @@ def radial_displacement(
     before, after : Dump or path
         Snapshots before and after inflation (columns ``x y z``, and
         ``radius`` in ``after`` for ``r_in``).
-    centre_id : int
-        Atom id of the inflated centre sphere.
+    centre_id : int or None
+        Atom id of the inflated centre sphere; None finds it (:func:`find_inflated`).
 
     Returns
     -------
@@ -180,6 +202,8 @@ def radial_displacement(
             f"dumps hold different atoms ({len(b.ids)} vs {len(a.ids)} ids, or different ids)"
         )
     ids = b.ids
+    if centre_id is None:
+        centre_id = find_inflated(b, a)
     pos_b, pos_a = b.positions, a.positions  # both sorted by id, hence aligned
     where = np.searchsorted(ids, centre_id)
     if where >= len(ids) or ids[where] != centre_id:
@@ -324,7 +348,7 @@ def profile_dataset(
     *,
     shell_width: float = DEFAULT_SHELL_WIDTH,
     r_out: float | None = None,
-    centre_id: int = 1,
+    centre_id: int | None = 1,
     slab_half_width: float | None = DEFAULT_SLAB_HALF_WIDTH,
 ) -> xr.Dataset:
     """Shell-averaged radial displacement profile as an ``xarray.Dataset``.
@@ -339,8 +363,9 @@ def profile_dataset(
         Wall radius [lj length].  If None it is estimated with
         :func:`estimate_r_out` on the ``before`` dump and the attribute
         ``r_out_estimated`` is 1.
-    centre_id : int
-        Atom id of the inflated centre sphere.
+    centre_id : int or None
+        Atom id of the inflated centre sphere; None finds it as the one sphere
+        whose radius changed (:func:`find_inflated`).
     slab_half_width : float or None
         If not None, the z = 0 slab (see :func:`z_slab`) is stored as variables
         ``slab_x, slab_y, slab_d_r`` on dimension ``slab``.
@@ -353,14 +378,29 @@ def profile_dataset(
         ``r_out_estimated``, ``r_out_source``, ``r_in`` (inflated centre radius,
         from the AFTER dump), ``r_in_before``, ``shell_width``, ``centre_id``,
         ``centre_x/y/z``, ``centre_displacement``, ``n_particles``,
-        ``n_outside``, ``length_units``.
+        ``n_outside``, ``length_units``, and per dump the ``*_frame``,
+        ``*_n_frames`` and ``*_timestep`` that were read.
+
+    Raises
+    ------
+    InputError
+        If ``r_out`` leaves particles beyond the outermost shell: their
+        displacements would be dropped silently.
     """
     b, a = _as_dump(before), _as_dump(after)
+    centre_source = "argument" if centre_id is not None else "the one sphere whose radius changed"
+    if centre_id is None:
+        centre_id = find_inflated(b, a)
     rd = radial_displacement(b, a, centre_id)
     estimated = r_out is None
     if estimated:
         r_out = estimate_r_out(b, rd.centre)
     sa = shell_average(rd.r, rd.d_r, shell_width, float(r_out))
+    if sa.n_outside:
+        raise InputError(
+            f"r_out = {float(r_out):.6g} lj length leaves {sa.n_outside} of {len(rd.r)} particles beyond "
+            f"the outermost shell (farthest at r = {float(rd.r.max()):.6g} lj length); pass the wall "
+            "radius (run.json derived.r_out) or omit it to estimate it from the before dump")
     L = LENGTH_UNITS
     ds = xr.Dataset(
         data_vars={
@@ -392,6 +432,9 @@ def profile_dataset(
             "r_in_before": rd.r_in_before,
             "shell_width": float(shell_width),
             "centre_id": int(centre_id),
+            "centre_id_source": centre_source,
+            "before_frame": b.frame, "before_n_frames": b.n_frames, "before_timestep": b.timestep,
+            "after_frame": a.frame, "after_n_frames": a.n_frames, "after_timestep": a.timestep,
             "centre_x": float(rd.centre[0]),
             "centre_y": float(rd.centre[1]),
             "centre_z": float(rd.centre[2]),
@@ -414,7 +457,7 @@ def profile_dataset(
 
 
 def write_profile(ds: xr.Dataset, path: str | Path) -> None:
-    """Write a profile dataset to netCDF (netCDF4 engine).
+    """Write a profile dataset to netCDF (netCDF4 engine), atomically (no half-written file).
 
     Parameters
     ----------
@@ -423,7 +466,8 @@ def write_profile(ds: xr.Dataset, path: str | Path) -> None:
     path : str or Path
         Output ``.nc`` file.
     """
-    ds.to_netcdf(Path(path), engine="netcdf4")
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
 
 
 def read_profile(path: str | Path) -> xr.Dataset:

@@ -9,7 +9,6 @@ JSON-ready record.  Units are LAMMPS ``units lj`` throughout.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -293,23 +292,7 @@ def _check_masses(dump: Dump) -> None:
 
 
 def write_json(path: Path, record: dict[str, Any]) -> None:
-    """Write a record as JSON (NaN/inf become null) atomically."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(record), indent=2, sort_keys=False) + "\n")
-    tmp.replace(path)
+    """Write a record as JSON (NaN/inf become null) atomically (:func:`kappamap.files.write_json`)."""
+    from kappamap.files import write_json as _write_json
 
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
+    _write_json(path, record)

@@ -13,12 +13,21 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+import yaml
+
+from kappamap.files import InputError, check_text_file
+
+EXTRA_POINTS_SCHEMA = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "extra_points.schema.yaml"
+"""Schema of one row of the ``extra_points`` TSV."""
+DEFAULT_MAX_RUNS = 20_000
+"""Default of ``sweep.max_runs``: larger sweeps are refused before the DAG is built."""
 
 PACK_KEYS = ("n_atoms", "k_n", "phi", "drag_ratio", "seed")
 """Parameters that define a packing, in path order."""
@@ -68,9 +77,11 @@ def derive_seeds(n_seeds: int, master_seed: int) -> list[int]:
     """``n_seeds`` distinct LAMMPS seeds in [1, MAX_SEED) from a master seed (reproducible)."""
     rng = np.random.default_rng(master_seed)
     seeds: list[int] = []
+    seen: set[int] = set()  # O(1) membership: the derivation stays linear in n_seeds
     while len(seeds) < n_seeds:
         s = int(rng.integers(1, MAX_SEED))
-        if s not in seeds:
+        if s not in seen:
+            seen.add(s)
             seeds.append(s)
     return seeds
 
@@ -80,7 +91,8 @@ def sweep_seeds(sweep: Mapping[str, Any]) -> list[int]:
     seeds = [int(s) for s in sweep.get("seeds", [])]
     n_seeds = int(sweep.get("n_seeds", 0) or 0)
     if n_seeds:
-        seeds += [s for s in derive_seeds(n_seeds, int(sweep.get("master_seed", 1))) if s not in seeds]
+        explicit = set(seeds)
+        seeds += [s for s in derive_seeds(n_seeds, int(sweep.get("master_seed", 1))) if s not in explicit]
     return seeds
 
 
@@ -101,6 +113,18 @@ def run_table(sweep: Mapping[str, Any], extra_points: pd.DataFrame | None = None
         One row per distinct run with the canonical parameter values and the
         columns ``pack_id`` and ``run_id``, indexed by ``run_id``, sorted.
     """
+    for key in RUN_KEYS:
+        if key != "seed" and (isinstance(sweep[key], (str, bytes)) or not isinstance(sweep[key], Sequence)):
+            raise InputError(f"sweep.{key} must be a list of numbers, got {sweep[key]!r}")
+    max_runs = int(sweep.get("max_runs", DEFAULT_MAX_RUNS))
+    n_extra = 0 if extra_points is None else len(extra_points)
+    n_seeds = len(sweep.get("seeds", [])) + int(sweep.get("n_seeds", 0) or 0)
+    n_grid = n_seeds * math.prod(len(sweep[k]) for k in RUN_KEYS if k != "seed")
+    if n_grid + n_extra > max_runs:
+        raise InputError(
+            f"the sweep has {n_grid + n_extra} runs (grid {n_grid}, extra points {n_extra}), more than "
+            f"sweep.max_runs = {max_runs}; Snakemake builds two jobs per run before starting any, "
+            "so split the sweep or raise sweep.max_runs")
     seeds = sweep_seeds(sweep)
     lists: dict[str, Sequence[Any]] = {k: list(sweep[k]) for k in RUN_KEYS if k != "seed"}
     lists["seed"] = seeds
@@ -119,11 +143,107 @@ def run_table(sweep: Mapping[str, Any], extra_points: pd.DataFrame | None = None
     return table
 
 
-def read_extra_points(path: str | Path | None) -> pd.DataFrame | None:
-    """Read the optional TSV of extra runs (columns ``RUN_KEYS``); None or '' gives None."""
+def read_extra_points(path: str | Path | None, schema_path: str | Path = EXTRA_POINTS_SCHEMA) -> pd.DataFrame | None:
+    """Read and validate the optional TSV of extra runs; None or '' gives None.
+
+    The file has a header line naming the columns ``RUN_KEYS`` (any order) and
+    one run per line; ``#`` starts a comment line.  Every cell is checked
+    against ``workflow/schemas/extra_points.schema.yaml`` (type and range).
+
+    Returns
+    -------
+    DataFrame or None
+        One row per run, columns ``RUN_KEYS``, integers as int and the rest as float.
+
+    Raises
+    ------
+    InputError
+        Naming the file, line and column of the first bad cell (not a number, a
+        seed that is not an integer, a value out of range), or a missing or
+        unknown column.
+    """
     if not path:
         return None
-    return pd.read_csv(path, sep="\t", comment="#")
+    path = check_text_file(path, "extra_points table")
+    schema = yaml.safe_load(Path(schema_path).read_text())
+    props = schema["properties"]
+    rows = [(n, line.rstrip("\r").split("\t")) for n, line in enumerate(path.read_text().split("\n"), 1)
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not rows:
+        raise InputError(f"{path}: extra_points table has no header line")
+    header_line, header = rows[0]
+    header = [h.strip() for h in header]
+    missing = [k for k in schema["required"] if k not in header]
+    unknown = [h for h in header if h not in props]
+    if missing or unknown:
+        raise InputError(f"{path}: line {header_line}: columns must be {list(RUN_KEYS)} (tab-separated); "
+                         f"missing {missing}, unknown {unknown}")
+    records = []
+    for line_no, cells in rows[1:]:
+        if len(cells) != len(header):
+            raise InputError(f"{path}: line {line_no}: {len(cells)} cells where the header has {len(header)} "
+                             "(columns are separated by tabs)")
+        record: dict[str, int | float] = {}
+        for name, cell in zip(header, cells):
+            record[name] = _extra_cell(path, line_no, name, cell.strip(), props[name])
+        records.append(record)
+    return pd.DataFrame(records, columns=header)[list(RUN_KEYS)]
+
+
+def _extra_cell(path: Path, line_no: int, name: str, cell: str, rule: Mapping[str, Any]) -> int | float:
+    """One validated cell of the extra_points table."""
+    where = f"{path}: line {line_no}, column {name}"
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(f"{where}: {cell!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: {cell!r} is not a finite number")
+    if rule["type"] == "integer":
+        if not value.is_integer():
+            raise InputError(f"{where}: {cell!r} must be an integer")
+        value = int(value)
+    unit = "" if rule.get("unit") in (None, "dimensionless") else f" {rule['unit']}"
+    bounds = [("minimum", value < rule.get("minimum", -math.inf), ">="),
+              ("exclusiveMinimum", value <= rule.get("exclusiveMinimum", -math.inf), ">"),
+              ("maximum", value > rule.get("maximum", math.inf), "<="),
+              ("exclusiveMaximum", value >= rule.get("exclusiveMaximum", math.inf), "<")]
+    for key, broken, op in bounds:
+        if broken:
+            raise InputError(f"{where}: {cell}{unit} is out of range (must be {op} {rule[key]})")
+    return value
+
+
+def normalise_protocol(simulation: Mapping[str, Any], types: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``simulation`` with every value in its schema type: ``500`` -> ``500.0`` for a number,
+    ``2000000.0`` -> ``2000000`` for an integer, so equal physics gives equal fingerprints.
+
+    Parameters
+    ----------
+    simulation : mapping
+        The ``simulation:`` section of the config.
+    types : mapping, optional
+        Key -> JSON-schema ``type`` (a name or a list of names); by default those
+        of ``simulation`` in ``workflow/schemas/config.schema.yaml``.
+    """
+    if types is None:
+        from kappamap.config import SCHEMA
+
+        props = yaml.safe_load(Path(SCHEMA).read_text())["properties"]["simulation"]["properties"]
+        types = {k: v.get("type") for k, v in props.items()}
+    out: dict[str, Any] = {}
+    for key, value in simulation.items():
+        kind = types.get(key)
+        kinds = set(kind) if isinstance(kind, list) else {kind}
+        if isinstance(value, bool) or value is None:
+            out[key] = value
+        elif "integer" in kinds and isinstance(value, float) and value.is_integer():
+            out[key] = int(value)
+        elif "number" in kinds and isinstance(value, int):
+            out[key] = float(value)
+        else:
+            out[key] = value
+    return out
 
 
 def protocol_id(simulation: Mapping[str, Any]) -> str:
@@ -133,5 +253,6 @@ def protocol_id(simulation: Mapping[str, Any]) -> str:
     live in different directories, so changing the protocol never overwrites
     what an earlier protocol computed.
     """
+    simulation = normalise_protocol(simulation)
     canonical_json = json.dumps({k: simulation[k] for k in sorted(simulation)}, sort_keys=True)
     return hashlib.sha256(canonical_json.encode()).hexdigest()[:8]

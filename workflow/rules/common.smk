@@ -5,16 +5,23 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
-from kappamap.sweep import protocol_id, read_extra_points, run_table
+from kappamap.files import InputError
+from kappamap.sweep import normalise_protocol, protocol_id, read_extra_points, run_table
+from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 
 min_version("9.0")
 
 
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+# 500 and 500.0 are the same physics: one fingerprint, one set of params
+config["simulation"] = normalise_protocol(config["simulation"])
 
 WORKDIR = Path.cwd()
 LAMMPS_DIR = str(Path(workflow.basedir) / "workflow" / "lammps")
-RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
+try:
+    RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
+except InputError as error:
+    raise WorkflowError(f"kappamap: {error}") from None
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
 # one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
 RUN_ROOT = f"results/runs/protocol~{protocol_id(config['simulation'])}"
@@ -126,42 +133,34 @@ def write_partial_phase_map():
     )
 
 
-# Snakemake's own lock survives a SIGKILL and then blocks the next run until
-# `--unlock`; the default profile turns it off (nolock) and this guard, which
-# knows whether its owner is still alive, keeps two sweeps out of one directory.
-GUARD = WORKDIR / ".snakemake" / "kappamap.pid"
+def missing_run_outputs(wildcards):
+    """Per-run files that are missing although the phase map exists.
+
+    Snakemake does not rerun a job for a missing output when everything
+    downstream of it is up to date (a deleted result.json would stay deleted
+    and the map stale); naming these files as targets rebuilds them, and then
+    the phase map.  Without a phase map every run is built anyway.
+    """
+    if not (WORKDIR / "results" / "phase_map.nc").exists():
+        return []
+    templates = [*rules.pack.output, *rules.inflate.output, *rules.analyse.output]
+    missing = []
+    for run_id, row in RUNS.iterrows():
+        inflation = run_id.rsplit("inflation~", 1)[1]
+        for template in templates:
+            path = template.format(point=row.pack_id, inflation=inflation)
+            if not (WORKDIR / path).exists():
+                missing.append(path)
+    return missing
 
 
-def claim_workdir():
-    """Refuse to start if another live sweep owns this directory; else own it."""
-    import os
-
-    if GUARD.exists():
-        text = GUARD.read_text().strip()
-        pid = int(text) if text.isdigit() else 0
-        if pid and pid != os.getpid() and _alive(pid):
-            raise WorkflowError(
-                f"another kappamap sweep (pid {pid}) is running in this directory; "
-                f"wait for it or stop it (a stale {GUARD} of a dead process is ignored)"
-            )
-    GUARD.parent.mkdir(parents=True, exist_ok=True)
-    GUARD.write_text(str(os.getpid()))
-
-
-def release_workdir():
-    import os
-
-    if GUARD.exists() and GUARD.read_text().strip() == str(os.getpid()):
-        GUARD.unlink()
-
-
-def _alive(pid):
-    import os
-
+def claim():
+    """onstart: refuse a second sweep in this directory (kappamap.workdir)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        claim_workdir(WORKDIR)
+    except WorkdirBusy as error:
+        raise WorkflowError(str(error)) from None
+
+
+def release():
+    release_workdir(WORKDIR)

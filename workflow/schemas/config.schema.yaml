@@ -19,7 +19,7 @@ properties:
         type: array
         minItems: 1
         items: {type: integer, minimum: 100, maximum: 10000000}
-        default: [2000]
+        default: [4000]
       k_n:
         description: Hertz contact stiffness K_n of gran/hertz/history, pairs and wall.
         unit: "lj force / lj length^1.5"
@@ -69,10 +69,20 @@ properties:
         type: integer
         minimum: 0
         default: 2022
+      max_runs:
+        description: >
+          Largest number of runs (grid plus extra points) the workflow accepts; a larger
+          sweep is refused before its DAG is built. Snakemake needs about 4 ms and two jobs
+          per run to build the DAG, so 20000 runs take minutes before the first job starts.
+        unit: dimensionless
+        type: integer
+        minimum: 1
+        default: 20000
   extra_points:
     description: >
       Optional TSV of extra runs for irregular sweeps, one run per row with columns
       n_atoms, k_n, phi, drag_ratio, seed, inflation (units as in `sweep`); '' for none.
+      Each row is validated against workflow/schemas/extra_points.schema.yaml.
     unit: "-"
     type: string
     default: ""
