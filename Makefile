@@ -1,11 +1,12 @@
-# kappamap quickstart: `make sweep` runs the default sweep, `make test` the test suite.
-# Both create .venv (Python >= 3.11) when it is missing.
+# kappamap quickstart: `make sweep` runs the default sweep, `make test` the test suite
+# (`make test-fast`: the unit tests alone, no LAMMPS, Snakemake DAG, SLURM or browser).
+# All create .venv (Python >= 3.11) when it is missing.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.kappamap-installed
 
-.PHONY: sweep test venv bench clean-venv
+.PHONY: sweep test test-fast venv bench clean-venv
 
 venv: $(STAMP)
 
@@ -20,6 +21,9 @@ sweep: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -ra
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -ra -m "not lammps and not workflow and not slurm and not browser"
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulation.py

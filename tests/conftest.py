@@ -27,6 +27,19 @@ def lammps_library():
     return lammps
 
 
+def installed_lammps_version() -> str:
+    """The version LAMMPS prints (e.g. "22 Jul 2025 - Update 4"), from the installed wheel's metadata.
+
+    The wheel's version is year.month.day.update (2025.7.22.4.0), so a test pins no release.
+    """
+    import datetime
+
+    year, month, day, update = (int(v) for v in metadata.version("lammps").split(".")[:4])
+    released = datetime.date(year, month, day)
+    text = f"{released.day} {released.strftime('%b')} {released.year}"
+    return f"{text} - Update {update}" if update else text
+
+
 REPO = Path(__file__).resolve().parents[1]
 TINY_PACK = dict(n_atoms=400, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=7)
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import lammps_library
+from conftest import installed_lammps_version, lammps_library
 
 from kappamap.contacts import hertz_force, wall_reff
 from kappamap.dump import read_dump
@@ -69,7 +69,7 @@ def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     assert pack["healthy"] and abs(pack["pressure_ratio_deviation"]) < 1e-6
     assert 0.85 < pack["pressure_ratio"] < 1.0
     assert 5.5 < pack["contact_number"] < 8.0
-    assert record["lammps_version"].startswith("22 Jul 2025")
+    assert record["lammps_version"] == installed_lammps_version()
     assert record["parameters"]["seed"] == 7
     dump = read_dump(out / "state.dump")
     assert np.all(dump.column("mass") == 1.0)

@@ -19,7 +19,7 @@ import pytest
 import xarray as xr
 import yaml
 
-from conftest import REPO, TINY, make_copy, snakemake
+from conftest import REPO, TINY, installed_lammps_version, make_copy, snakemake
 from kappamap.sweep import protocol_id
 
 pytestmark = pytest.mark.workflow
@@ -93,7 +93,7 @@ def test_bad_config_stops_before_any_job(tmp_path, section, override, key):
     proc = snakemake(workdir, "-n", "--configfile", str(bad), check=False)
     text = proc.stdout + proc.stderr
     assert proc.returncode != 0
-    assert "Error validating config" in text or "validat" in text.lower()
+    assert "Error validating config file" in text
     assert key in text
     assert not (workdir / "results").exists()
 
@@ -109,7 +109,7 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         for name in ds.coords:
             assert ds[name].attrs.get("units"), name
         assert ds.response.attrs["flag_meanings"] == "quasi-elastic anomalous undetermined"
-        assert ds.attrs["lammps_version"].startswith("22 Jul 2025")
+        assert ds.attrs["lammps_version"] == installed_lammps_version()
         assert json.loads(ds.attrs["config"])["sweep"]["n_atoms"] == [500]
         assert np.isfinite(ds.pressure.values).all() and (ds.pressure.values > 0).all()
         assert (ds.converged.values == 1).all()
@@ -157,7 +157,7 @@ def test_result_records_are_self_describing(tiny_sweep):
     for path in results:
         record = json.loads(path.read_text())
         assert record["parameters"]["seed"] in (11, 12)
-        assert record["lammps_version"].startswith("22 Jul 2025")
+        assert record["lammps_version"] == installed_lammps_version()
         assert record["fit"]["response"] in ("quasi-elastic", "anomalous", "undetermined")
         assert len(record["profile"]["d_r"]) == len(record["profile"]["r"])
         assert record["plasticity"]["d2min_cutoff"] == 2.0
@@ -178,11 +178,62 @@ def test_only_new_points_run(tiny_sweep, tmp_path):
         "pack": 2, "inflate": 4, "analyse": 4, "phase_map": 1, "report": 1}
 
 
+def planned_outputs(workdir: Path, *args: str) -> list[str]:
+    """Every output file a dry run would write."""
+    text = snakemake(workdir, "-n", *args).stdout
+    return [path.strip() for line in re.findall(r"^\s+output: (.*)$", text, flags=re.M)
+            for path in line.split(",")]
+
+
 def test_protocol_change_adds_runs_and_keeps_the_old_ones(tiny_sweep, tmp_path):
     tighter = write_config(tmp_path / "tighter.yaml", simulation={"force_tolerance": 5.0e-8})
     assert planned_jobs(tiny_sweep, "--configfile", str(tighter)) == {
         "pack": 4, "inflate": 8, "analyse": 8, "phase_map": 1, "report": 1}
-    assert len(list((tiny_sweep / "results" / "runs").glob("protocol~*"))) == 1
+    old_root = f"results/runs/protocol~{protocol_id(simulation_defaults())}/"
+    new_sim = {**simulation_defaults(), "force_tolerance": 5.0e-8}
+    new_root = f"results/runs/protocol~{protocol_id(new_sim)}/"
+    outputs = planned_outputs(tiny_sweep, "--configfile", str(tighter))
+    run_outputs = [p for p in outputs if p.startswith("results/runs/")]
+    assert len(run_outputs) == 4 * 3 + 8 * 2 + 8 * 3
+    # no file of the old protocol is rewritten: every run output goes to the new directory
+    assert all(p.startswith(new_root) for p in run_outputs) and new_root != old_root
+    assert not [p for p in outputs if p.startswith(old_root)]
+
+
+def test_number_type_of_a_protocol_value_reruns_nothing(tiny_sweep, tmp_path):
+    as_int = write_config(tmp_path / "int.yaml", simulation={"gamma_n": 500, "compress_time": 20})
+    assert planned_jobs(tiny_sweep, "--configfile", str(as_int)) == {}
+
+
+def test_a_deleted_per_run_output_is_rebuilt(tiny_sweep, tmp_path):
+    run = sorted((tiny_sweep / "results" / "runs").rglob("result.json"))[0].parent
+    saved = tmp_path / "saved"
+    saved.mkdir()
+    names = ("result.json", "profile.png")
+    for name in names:
+        shutil.copy2(run / name, saved / name)
+        (run / name).unlink()
+    try:
+        assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {
+            "analyse": 1, "phase_map": 1, "report": 1}
+        (run / "result.json").write_bytes((saved / "result.json").read_bytes())
+        assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {
+            "analyse": 1, "phase_map": 1, "report": 1}
+    finally:
+        for name in names:
+            shutil.copy2(saved / name, run / name)
+    assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}
+
+
+def test_bad_extra_points_stop_before_any_job(tmp_path):
+    workdir = make_copy(tmp_path / "wf")
+    (workdir / "extra.tsv").write_text("n_atoms\tk_n\tphi\tdrag_ratio\tseed\tinflation\n"
+                                       "500\t2000\t0.65\t0.0035\t17.7\t10\n")
+    config = write_config(workdir / "extra.yaml", extra_points="extra.tsv")
+    proc = snakemake(workdir, "-n", "--configfile", str(config), check=False)
+    assert proc.returncode != 0
+    assert "extra.tsv: line 2, column seed: '17.7' must be an integer" in proc.stdout + proc.stderr
+    assert not (workdir / "results").exists()
 
 
 def test_changes_that_do_not_affect_a_point_do_not_rerun_it(tiny_sweep, tmp_path):
