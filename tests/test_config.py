@@ -1,6 +1,7 @@
 """The config schema documents every key, and the default config satisfies it."""
 
 import copy
+import re
 
 import pytest
 import yaml
@@ -46,3 +47,41 @@ def test_defaults_fill_an_empty_config():
     validate(config, SCHEMA_PATH, set_default=True)
     assert config["simulation"]["force_tolerance"] == 1.0e-7
     assert config["sweep"]["phi"] == [0.65, 0.70]
+
+
+def test_schema_defaults_equal_the_default_config():
+    """A key left out of config/config.yaml means the same as the value written there."""
+    shipped = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    for path, sub in leaves(SCHEMA):
+        value = shipped
+        for key in path:
+            value = value.get(key, {}) if isinstance(value, dict) else {}
+        if value != {} and sub.get("type") != "object":
+            assert value == sub["default"], ".".join(path)
+
+
+README = (REPO / "config" / "README.md").read_text()
+
+
+def test_config_readme_sweep_table_matches_the_schema():
+    table = {m[0]: (m[1].strip(), m[2]) for m in re.findall(r"^\| `(\w+)` \| ([^|]+) \| `([^`]*)` \|",
+                                                                README, flags=re.M)}
+    sweep = SCHEMA["properties"]["sweep"]["properties"]
+    assert set(table) == set(sweep)
+    for key, sub in sweep.items():
+        unit, default = table[key]
+        assert unit == sub["unit"], key
+        assert yaml.safe_load(default) == sub["default"], key
+
+
+def test_config_readme_names_every_key_and_the_real_run_path():
+    for path, _ in leaves(SCHEMA):
+        assert f"`{path[-1]}`" in README or f"`{path[-1]}:`" in README, ".".join(path)
+    from kappamap.sweep import PACK_KEYS
+
+    paths = re.findall(r"`(results/runs/[^`]+)`", README)
+    assert paths, "config/README.md must say where the runs are"
+    for path in paths:
+        parts = path.rstrip("/").split("/")
+        assert parts[2] == "protocol~P", path  # every run lives under its protocol directory
+        assert [p.split("~")[0] for p in parts[3:]] == list(PACK_KEYS), path

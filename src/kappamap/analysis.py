@@ -12,6 +12,7 @@ from .fit import fit_dataset
 from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
 from .profile import profile_dataset, write_profile
+from .sweep import PACK_KEYS
 
 PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
@@ -64,7 +65,7 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     r_out = float(record["derived"]["r_out"])
     before_dump, after_dump = read_dump(before), read_dump(after)
     ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out, centre_id=centre_id)
-    for name in ("n_atoms", "k_n", "phi", "drag_ratio", "seed"):
+    for name in PACK_KEYS:
         ds.attrs[name] = record["parameters"][name]
     ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
     ds.attrs["converged"] = int(bool(record.get("converged")))

@@ -117,7 +117,7 @@ properties:
       timestep:
         description: >
           Time step; null applies the rule dt = min(0.85 sqrt(m / k_n), 2.5 m / gamma_n)
-          (README, "Time step").
+          (docs/simulation.md, "Time step").
         unit: lj time
         type: [number, "null"]
         exclusiveMinimum: 0
