@@ -304,3 +304,26 @@ def test_runs_command_names_the_workflow_files(tiny_sweep):
     listed = sorted(out.stdout.split())
     made = sorted(str(p.relative_to(tiny_sweep)) for p in (tiny_sweep / "results" / "runs").rglob("result.json"))
     assert listed == made
+
+
+def test_a_second_sweep_in_the_same_directory_is_refused(tmp_path):
+    workdir = make_copy(tmp_path / "wf")
+    shutil.copy(TINY, workdir / "tiny.yaml")
+    cmd = [sys.executable, "-m", "snakemake", "--profile", "profiles/local", "--configfile", "tiny.yaml"]
+    first = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+    guard = workdir / ".snakemake" / "kappamap.lock"
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline and first.poll() is None:
+            if guard.exists() and guard.read_text().strip() == str(first.pid):
+                break
+            time.sleep(0.2)
+        assert first.poll() is None, "the first sweep ended before it could be raced"
+        second = snakemake(workdir, "--configfile", "tiny.yaml", check=False)
+        assert first.poll() is None, "the first sweep ended during the check"
+        assert second.returncode != 0
+        assert f"another kappamap sweep (pid {first.pid}) is running" in second.stdout + second.stderr
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
