@@ -5,7 +5,7 @@ from pathlib import Path
 
 from kappamap.analysis import analyse_run
 from kappamap.logs import log_to_file
-from kappamap.simulate import write_json
+from kappamap.files import write_json
 
 sm = snakemake  # noqa: F821  (injected by Snakemake)
 log = log_to_file(sm.log[0], "kappamap.analyse")

@@ -160,6 +160,9 @@ def test_result_records_are_self_describing(tiny_sweep):
         assert record["lammps_version"] == installed_lammps_version()
         assert record["fit"]["response"] in ("quasi-elastic", "anomalous", "undetermined")
         assert len(record["profile"]["d_r"]) == len(record["profile"]["r"])
+        for side in ("before", "after"):  # which snapshot of each dump was read
+            frames = record["profile"]["frames"][side]
+            assert (frames["frame"], frames["n_frames"]) == (0, 1) and frames["timestep"] >= 0
         assert record["plasticity"]["d2min_cutoff"] == 2.0
         assert record["plasticity"]["d2min_spheres"] > 0.8 * (record["parameters"]["n_atoms"] - 1)
         assert (path.parent / "profile.png").exists() and (path.parent / "profile.nc").exists()

@@ -81,6 +81,9 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
                          for name in PROFILE_VARIABLES if name in ds.variables}
     result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width))
+    # which snapshot of each dump was read (the last one of a multi-frame file)
+    result["profile"]["frames"] = {side: {"frame": ds.attrs[f"{side}_frame"], "n_frames": ds.attrs[f"{side}_n_frames"],
+                                          "timestep": ds.attrs[f"{side}_timestep"]} for side in ("before", "after")}
     # the dumps are sorted by id (checked by profile_dataset), so rows match
     nonaffine = non_affine(before_dump.positions, after_dump.positions, d2min_cutoff)
     result["plasticity"] = {"d2min_cutoff": float(d2min_cutoff),
