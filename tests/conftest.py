@@ -27,6 +27,19 @@ def lammps_library():
     return lammps
 
 
+def installed_lammps_version() -> str:
+    """The version LAMMPS prints (e.g. "22 Jul 2025 - Update 4"), from the installed wheel's metadata.
+
+    The wheel's version is year.month.day.update (2025.7.22.4.0), so a test pins no release.
+    """
+    import datetime
+
+    year, month, day, update = (int(v) for v in metadata.version("lammps").split(".")[:4])
+    released = datetime.date(year, month, day)
+    text = f"{released.day} {released.strftime('%b')} {released.year}"
+    return f"{text} - Update {update}" if update else text
+
+
 REPO = Path(__file__).resolve().parents[1]
 TINY_PACK = dict(n_atoms=400, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=7)
 
@@ -65,7 +78,8 @@ def make_copy(path: Path) -> Path:
 
 
 def snakemake(workdir: Path, *args: str, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
+    # the local profile, as `make sweep` uses it (nolock, keep-going, rerun-incomplete)
+    cmd = [sys.executable, "-m", "snakemake", "--profile", "profiles/local", "--cores", "2", *args]
     proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")

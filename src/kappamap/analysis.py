@@ -12,6 +12,7 @@ from .fit import fit_dataset
 from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
 from .profile import profile_dataset, write_profile
+from .sweep import PACK_KEYS
 
 PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
@@ -64,7 +65,7 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     r_out = float(record["derived"]["r_out"])
     before_dump, after_dump = read_dump(before), read_dump(after)
     ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out, centre_id=centre_id)
-    for name in ("n_atoms", "k_n", "phi", "drag_ratio", "seed"):
+    for name in PACK_KEYS:
         ds.attrs[name] = record["parameters"][name]
     ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
     ds.attrs["converged"] = int(bool(record.get("converged")))
@@ -80,6 +81,9 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
                          for name in PROFILE_VARIABLES if name in ds.variables}
     result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width))
+    # which snapshot of each dump was read (the last one of a multi-frame file)
+    result["profile"]["frames"] = {side: {"frame": ds.attrs[f"{side}_frame"], "n_frames": ds.attrs[f"{side}_n_frames"],
+                                          "timestep": ds.attrs[f"{side}_timestep"]} for side in ("before", "after")}
     # the dumps are sorted by id (checked by profile_dataset), so rows match
     nonaffine = non_affine(before_dump.positions, after_dump.positions, d2min_cutoff)
     result["plasticity"] = {"d2min_cutoff": float(d2min_cutoff),
