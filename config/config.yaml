@@ -5,7 +5,7 @@
 
 sweep:
   n_atoms: [4000]
-  k_n: [2000.0, 20000.0, 200000.0]     # lj force / lj length^1.5
+  k_n: [2000.0, 20000.0, 200000.0]     # lj pressure (Hertz)
   phi: [0.65, 0.70]                     # dimensionless
   inflation: [10.0, 30.0]               # percent of the centre sphere's radius
   drag_ratio: [0.0035]                  # dimensionless, gamma_drag / (2 sqrt(m k_n))
@@ -15,11 +15,19 @@ sweep:
 extra_points: ""                        # optional TSV of irregular extra runs
 
 simulation:
-  gamma_n: 500.0                        # 1 / (lj time lj length^0.5), as in the paper
+  protocol: fire                        # or damped-md (the paper's literal protocol)
+  fire:                                 # min_style fire settings (docs/relaxation.md)
+    tmax: 4.0
+    dmax: 0.1                           # lj length
+    delaystep: 20
+    vdfmax: 1000000
+    integrator: eulerimplicit
+    max_iterations: 2000000
+  gamma_n: 500.0                        # 1 / (lj time lj length), as in the paper
   phi_start: 0.25
   compress_time: 20.0                   # lj time
   timestep: null                        # null: dt = min(0.85 sqrt(m/k_n), 2.5 m/gamma_n)
-  force_tolerance: 1.0e-7               # lj force, as in the paper
+  force_tolerance: 1.0e-7               # lj force, static (velocities zeroed), as in the paper
   ke_tolerance: 1.0e-14                 # lj energy per sphere
   max_steps_pack: 2000000
   max_steps_inflate: 1000000

@@ -1,14 +1,15 @@
-"""Run the ``lmp`` executable of the ``lammps`` PyPI package and read its log.
+"""Run LAMMPS input templates and read the log.
 
-The physics lives in the LAMMPS input templates of ``workflow/lammps``; this
+The physics lives in the LAMMPS input templates of ``kappamap/templates``; this
 module only builds the command line (every ``-var`` value at full precision),
 runs it and turns a failure into an exception that carries LAMMPS's own
-ERROR line.
+ERROR line.  The templates run in one process of :mod:`kappamap.driver`, which
+drives LAMMPS through its Python module (needed for the FIRE protocol's wall
+callback), on one rank or under ``mpirun``/``srun``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import shlex
@@ -16,7 +17,7 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -25,6 +26,7 @@ _STAGE = re.compile(r"^kappamap-stage: (\S+)", re.M)
 _LOOP = re.compile(r"^Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", re.M)
 _VERSION = re.compile(r"^LAMMPS \((.+)\)", re.M)
 _ERROR = re.compile(r"^(ERROR.*)$", re.M)
+_STOP = re.compile(r"^\s*Stopping criterion = (.+?)\s*$", re.M)
 
 
 class LammpsError(RuntimeError):
@@ -42,28 +44,28 @@ def format_value(value: object) -> str:
 
 @dataclass(frozen=True)
 class Launcher:
-    """How to start ``lmp``: serial, or on several MPI ranks.
+    """How to start the LAMMPS driver: serial, or on several MPI ranks.
 
     Attributes
     ----------
-    lmp : str
-        The LAMMPS executable (``lmp`` from the ``lammps`` PyPI package).
+    python : str
+        The Python that runs :mod:`kappamap.driver` (with the ``lammps`` package).
     ranks : int
         Number of MPI ranks.
     mpi : str
         ``"auto"`` (``srun`` inside a SLURM job, else ``mpirun``), ``"mpirun"``
-        or ``"srun"``; ignored for one rank, which runs ``lmp`` directly.
+        or ``"srun"``; ignored for one rank, which runs the driver directly.
     omp_threads : int
         OpenMP threads per rank with the OPENMP package (``-sf omp``); 0 = off.
     """
 
-    lmp: str = field(default_factory=lambda: default_lmp())
+    python: str = sys.executable
     ranks: int = 1
     mpi: str = "auto"
     omp_threads: int = 0
 
     def prefix(self) -> list[str]:
-        """The MPI launcher words that go before ``lmp`` (empty for one rank)."""
+        """The MPI launcher words that go before the driver (empty for one rank)."""
         if self.ranks <= 1:
             return []
         mpi = self.mpi
@@ -75,42 +77,25 @@ class Launcher:
             flavour = os.environ.get("SLURM_MPI_TYPE", "pmi2")
             return ["srun", f"--mpi={flavour}", "--ntasks", str(self.ranks)]
         if mpi == "mpirun":
-            return [_sibling_or_path("mpirun", self.lmp), "-np", str(self.ranks)]
+            return [_sibling_or_path("mpirun", self.python), "-np", str(self.ranks)]
         raise ValueError(f"unknown MPI launcher {self.mpi!r}")
 
-    def command(self, script: Path, variables: Mapping[str, object], log: Path) -> list[str]:
-        """Full command line for ``script`` with ``-var`` settings, logging to ``log``."""
-        cmd = [*self.prefix(), self.lmp, "-in", str(script), "-log", str(log),
-               "-screen", "none", "-nocite"]
-        if self.omp_threads > 0:
-            cmd += ["-sf", "omp", "-pk", "omp", str(self.omp_threads)]
+    def command(self, scripts: Sequence[Path], variables: Mapping[str, object], log: Path,
+                expect_atoms: int, r_out: float, k_n: float) -> list[str]:
+        """Command line of :mod:`kappamap.driver` running ``scripts`` in order, logging to ``log``.
+
+        ``expect_atoms`` is checked after every script; ``r_out`` [lj length] and
+        ``k_n`` [lj pressure] define the wall of the FIRE protocol's callback.
+        """
+        cmd = [*self.prefix(), self.python, "-m", "kappamap.driver", "--log", str(log),
+               "--expect-atoms", str(int(expect_atoms)), "--r-out", format_value(float(r_out)),
+               "--k-n", format_value(float(k_n))]
         for name, value in variables.items():
             cmd += ["-var", name, format_value(value)]
+        cmd += [str(s) for s in scripts]
+        if self.omp_threads > 0:
+            cmd += ["--lammps-args", "-sf", "omp", "-pk", "omp", str(self.omp_threads)]
         return cmd
-
-
-def default_lmp() -> str:
-    """The LAMMPS executable to run.
-
-    The ``lmp`` console script of the ``lammps`` wheel is a Python wrapper that
-    adds the ``mpich`` wheel's library directory to ``LD_LIBRARY_PATH`` and then
-    starts the binary ``lammps/lmp``; that costs about 0.2 s per start.  We start
-    the binary directly (see :func:`lammps_environment`) when the wheel is
-    importable, else ``lmp`` next to the running Python, else ``lmp`` from PATH.
-    """
-    binary = _wheel_binary()
-    if binary is not None:
-        return str(binary)
-    candidate = Path(sys.executable).parent / "lmp"
-    return str(candidate) if candidate.exists() else "lmp"
-
-
-def _wheel_binary() -> Path | None:
-    spec = importlib.util.find_spec("lammps")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    binary = Path(list(spec.submodule_search_locations)[0]) / "lmp"
-    return binary if binary.is_file() and os.access(binary, os.X_OK) else None
 
 
 def lammps_environment() -> dict[str, str]:
@@ -129,10 +114,10 @@ def lammps_environment() -> dict[str, str]:
     return env
 
 
-def _sibling_or_path(program: str, lmp: str) -> str:
-    """``program`` from the running Python's bin directory (the venv's MPICH) or next to ``lmp``."""
-    lmp_path = shutil.which(lmp)
-    for directory in (Path(sys.executable).parent, Path(lmp_path).parent if lmp_path else None):
+def _sibling_or_path(program: str, python: str) -> str:
+    """``program`` from the running Python's bin directory (the venv's MPICH) or next to ``python``."""
+    python_path = shutil.which(python)
+    for directory in (Path(sys.executable).parent, Path(python_path).parent if python_path else None):
         if directory is not None and (directory / program).exists():
             return str(directory / program)
     return program
@@ -140,12 +125,13 @@ def _sibling_or_path(program: str, lmp: str) -> str:
 
 @dataclass(frozen=True)
 class StageTiming:
-    """One ``run`` of a LAMMPS script: its name, steps and loop time [s]."""
+    """One stage of a LAMMPS script: its name, steps, loop time [s], procs and stop reason."""
 
     name: str
     steps: int
     loop_seconds: float
     procs: int
+    stop_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -177,19 +163,26 @@ class LammpsRun:
 def parse_log(text: str) -> tuple[str, dict[str, StageTiming]]:
     """Version and per-stage loop timings from a LAMMPS log.
 
-    A stage is the first ``Loop time`` line after a ``kappamap-stage: NAME``
-    line that the input script prints before its ``run``.
+    A stage runs from a ``kappamap-stage: NAME`` line, which the input script
+    prints before its ``run`` or ``minimize``, to the next such line; its steps
+    and loop seconds are the sums over the ``Loop time`` lines in between (a
+    damped-MD relaxation is several runs), and its stop reason is the last
+    ``Stopping criterion`` line of a ``minimize`` in it ("" for MD).
     """
     match = _VERSION.search(text)
     version = match.group(1).strip() if match else "unknown"
     stages: dict[str, StageTiming] = {}
     markers = [(m.start(), m.group(1)) for m in _STAGE.finditer(text)]
     loops = [(m.start(), m) for m in _LOOP.finditer(text)]
-    for start, name in markers:
-        following = [m for pos, m in loops if pos > start]
-        if following:
-            m = following[0]
-            stages[name] = StageTiming(name, int(m.group(3)), float(m.group(1)), int(m.group(2)))
+    stops = [(m.start(), m.group(1)) for m in _STOP.finditer(text)]
+    for k, (start, name) in enumerate(markers):
+        end = markers[k + 1][0] if k + 1 < len(markers) else len(text)
+        inside = [m for pos, m in loops if start < pos < end]
+        if inside:
+            reasons = [reason for pos, reason in stops if start < pos < end]
+            stages[name] = StageTiming(name, sum(int(m.group(3)) for m in inside),
+                                       sum(float(m.group(1)) for m in inside),
+                                       int(inside[0].group(2)), reasons[-1] if reasons else "")
     return version, stages
 
 
@@ -198,17 +191,31 @@ def error_lines(text: str) -> list[str]:
     return _ERROR.findall(text)
 
 
-def run_lammps(launcher: Launcher, script: Path, variables: Mapping[str, object], log: Path,
-               cwd: Path | None = None) -> LammpsRun:
-    """Run a LAMMPS input script and return what its log reports.
+def run_lammps(launcher: Launcher, scripts: Sequence[Path], variables: Mapping[str, object], log: Path,
+               expect_atoms: int, r_out: float, k_n: float, cwd: Path | None = None) -> LammpsRun:
+    """Run LAMMPS input scripts in order in one LAMMPS instance and return what its log reports.
+
+    Parameters
+    ----------
+    launcher : Launcher
+    scripts : sequence of Path
+        Templates, executed in order (see :mod:`kappamap.driver`).
+    variables : mapping
+        ``-var`` values.
+    log : Path
+        The LAMMPS log.
+    expect_atoms : int
+        Atoms LAMMPS must hold after every script; a shortfall is an error.
+    r_out, k_n : float
+        Wall radius [lj length] and Hertz stiffness [lj pressure] of the FIRE wall callback.
 
     Raises
     ------
     LammpsError
-        If ``lmp`` exits non-zero or prints an ERROR line; the message holds
-        LAMMPS's ERROR line(s) and the command.
+        If LAMMPS exits non-zero, prints an ERROR line or loses atoms; the
+        message holds the ERROR line(s) and the command.
     """
-    cmd = launcher.command(script, variables, log)
+    cmd = launcher.command(scripts, variables, log, expect_atoms, r_out, k_n)
     start = time.perf_counter()
     env = lammps_environment()
     # Snakemake exports OMP_NUM_THREADS = the job's threads; LAMMPS would then

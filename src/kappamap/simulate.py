@@ -1,16 +1,21 @@
 """The simulation stage: build and relax a packing, inflate its centre sphere, relax again.
 
-Each function runs one LAMMPS template of ``workflow/lammps`` through
-:func:`kappamap.lammps.run_lammps`, then measures the relaxed state from its
-full-precision dump (contacts, rattlers, pressures, health check) and returns a
-JSON-ready record.  Units are LAMMPS ``units lj`` throughout.
+Each function runs LAMMPS templates of ``kappamap/templates`` (package data)
+through :func:`kappamap.lammps.run_lammps`, with the relaxation of the chosen
+protocol (``"fire"`` or ``"damped-md"``), then measures the relaxed state from
+its full-precision dump (contacts, rattlers, pressures, health check) and
+returns a JSON-ready record.  Units are LAMMPS ``units lj`` throughout; with
+the Hertz law k_n is in lj pressure, so P / k_n is dimensionless.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +41,53 @@ from .geometry import (
     wall_radius,
 )
 from .lammps import Launcher, LammpsRun, run_lammps
+from .placement import random_placement, write_start_data
 
 CENTRE_ID = 1
 """Atom id of the centre sphere in every packing."""
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "workflow" / "lammps"
-"""Default location of the LAMMPS input templates (the repository's workflow/lammps)."""
+TEMPLATES = Path(str(resources.files("kappamap") / "templates"))
+"""The LAMMPS input templates (package data of kappamap)."""
+
+PROTOCOLS = ("fire", "damped-md")
+"""Relaxation protocols: FIRE 2.0 minimisation, or damped Newtonian dynamics (the paper's)."""
+
+RELAX_SCRIPTS = {"fire": ("fire_wall.in", "relax_fire.in"), "damped-md": ("relax_damped-md.in",)}
+"""Templates of each protocol's relaxation, run after pack.in or inflate.in."""
+
+ISOSTATIC_CONTACT_NUMBER = 6
+"""Z of an isostatic packing of frictionless spheres in 3D (2 d)."""
+
+CONVERGED_STOP = "force tolerance"
+"""LAMMPS's stopping criterion of a minimisation that reached ``force_tolerance``."""
+
+
+@dataclass(frozen=True)
+class FireSettings:
+    """Settings of LAMMPS ``min_style fire`` (FIRE 2.0), ``min_modify`` keywords.
+
+    Attributes
+    ----------
+    tmax : float
+        Largest time step over the initial one (dimensionless); LAMMPS's default 10 stalls here.
+    dmax : float
+        Largest displacement of a sphere in one iteration [lj length].
+    delaystep : int
+        Iterations after a restart before the time step may grow.
+    vdfmax : int
+        Consecutive iterations with P(t) < 0 after which LAMMPS stops (not converged).
+    integrator : str
+        ``eulerimplicit``, ``verlet``, ``leapfrog`` or ``eulerexplicit``.
+    max_iterations : int
+        Iteration limit of each FIRE relaxation; reaching it gives converged = false.
+    """
+
+    tmax: float = 4.0
+    dmax: float = 0.1
+    delaystep: int = 20
+    vdfmax: int = 1_000_000
+    integrator: str = "eulerimplicit"
+    max_iterations: int = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -53,7 +99,7 @@ class PackParams:
     n_atoms : int
         Spheres, the fixed centre included.
     k_n : float
-        Hertz stiffness [lj force / lj length^1.5].
+        Hertz stiffness [lj pressure].
     phi : float
         Target packing fraction (dimensionless).
     drag_ratio : float
@@ -61,7 +107,7 @@ class PackParams:
     seed : int
         Seed of the random start.
     gamma_n : float
-        Normal contact damping [1 / (lj time lj length^0.5)].
+        Normal contact damping [1 / (lj time lj length)].
     phi_start : float
         Packing fraction of the random start (dimensionless).
     compress_time : float
@@ -78,6 +124,10 @@ class PackParams:
         Steps between convergence checks.
     health_tolerance : float
         Largest accepted relative deviation of the pressure ratio (dimensionless).
+    protocol : str
+        Relaxation protocol, one of ``PROTOCOLS``.
+    fire : FireSettings
+        Settings of the FIRE protocol (a mapping is converted).
     """
 
     n_atoms: int
@@ -94,6 +144,44 @@ class PackParams:
     max_steps: int = 2_000_000
     check_every: int = 100
     health_tolerance: float = 0.02
+    protocol: str = "fire"
+    fire: FireSettings = field(default_factory=FireSettings)
+
+    def __post_init__(self) -> None:
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if isinstance(self.fire, Mapping):
+            object.__setattr__(self, "fire", FireSettings(**self.fire))
+
+    @classmethod
+    def from_config(cls, point: Mapping[str, Any], simulation: Mapping[str, Any]) -> PackParams:
+        """Parameters of one packing from a sweep point and the config's ``simulation`` section.
+
+        Parameters
+        ----------
+        point : mapping
+            ``n_atoms``, ``k_n``, ``phi``, ``drag_ratio``, ``seed`` (a row of the sweep table).
+        simulation : mapping
+            The validated ``simulation:`` section (schema defaults filled in).
+        """
+        fire_keys = {f.name for f in fields(FireSettings)}
+        return cls(
+            n_atoms=int(point["n_atoms"]), k_n=float(point["k_n"]), phi=float(point["phi"]),
+            drag_ratio=float(point["drag_ratio"]), seed=int(point["seed"]),
+            gamma_n=float(simulation["gamma_n"]), phi_start=float(simulation["phi_start"]),
+            compress_time=float(simulation["compress_time"]), timestep=simulation["timestep"],
+            force_tolerance=float(simulation["force_tolerance"]),
+            ke_tolerance=float(simulation["ke_tolerance"]),
+            max_steps=int(simulation["max_steps_pack"]), check_every=int(simulation["check_every"]),
+            health_tolerance=float(simulation["health_tolerance"]),
+            protocol=str(simulation["protocol"]),
+            fire=FireSettings(**{k: v for k, v in (simulation.get("fire") or {}).items() if k in fire_keys}),
+        )
+
+    @property
+    def r_start(self) -> float:
+        """Wall radius of the random start at ``phi_start`` [lj length]."""
+        return self.r_out * (self.phi / self.phi_start) ** (1.0 / 3.0)
 
     @property
     def r_out(self) -> float:
@@ -112,13 +200,29 @@ class PackParams:
 
 
 def _common_variables(p: PackParams, out: Path, templates: Path, max_steps: int) -> dict[str, Any]:
-    return {
+    variables: dict[str, Any] = {
         "r_out": p.r_out, "k_n": float(p.k_n), "gamma_n": float(p.gamma_n),
         "gamma_drag": p.gamma_drag, "dt": p.dt, "f_tol": float(p.force_tolerance),
         "ke_tol": float(p.ke_tolerance), "max_steps": int(max_steps),
         "check_every": int(p.check_every), "thermo_every": max(1000, 10 * int(p.check_every)),
         "out": str(out), "kappamap_dir": str(templates),
     }
+    if p.protocol == "fire":
+        variables.update({
+            "fire_tmax": float(p.fire.tmax), "fire_dmax": float(p.fire.dmax),
+            "fire_delaystep": int(p.fire.delaystep), "fire_vdfmax": int(p.fire.vdfmax),
+            "fire_integrator": p.fire.integrator, "max_evals": 10 * int(max_steps),
+        })
+    return variables
+
+
+def _relax_steps(p: PackParams, md_steps: int) -> int:
+    """Step (MD) or iteration (FIRE) limit of one relaxation."""
+    return int(p.fire.max_iterations) if p.protocol == "fire" else int(md_steps)
+
+
+def _scripts(templates: Path, first: str, p: PackParams, last: tuple[str, ...]) -> list[Path]:
+    return [templates / name for name in (first, *RELAX_SCRIPTS[p.protocol], "report.in", *last)]
 
 
 def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float) -> dict[str, Any]:
@@ -131,10 +235,19 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
     r_out : float
         Wall radius [lj length].
     k_n : float
-        Hertz stiffness [lj force / lj length^1.5].
+        Hertz stiffness [lj pressure].
     health_tolerance : float
         Accepted relative deviation of the pressure ratio from force balance.
+
+    Returns
+    -------
+    dict
+        Among others ``pressure_over_k_n``, the wall pressure over k_n (dimensionless:
+        Hertz k_n is a pressure), and ``excess_contact_number`` Z - 6 (Z without
+        rattlers; 2d = 6 is the isostatic value of frictionless spheres).
     """
+    if len(dump.ids) and int(dump.ids.max()) != len(dump.ids):
+        raise RuntimeError(f"the dump holds {len(dump.ids)} atoms with ids up to {int(dump.ids.max())}")
     _check_masses(dump)
     positions = dump.positions
     radii = dump.column("radius")
@@ -151,12 +264,14 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
     mean_overlap_reff = float(np.mean(network.overlap * network.reff)) if len(network.overlap) else 0.0
     return {
         "pressure_wall": p_wall,
+        "pressure_over_k_n": p_wall / k_n,
         "pressure_virial": p_virial,
         "pressure_ratio": ratio,
         "pressure_ratio_expected": expected,
         "pressure_ratio_deviation": deviation,
         "healthy": bool(np.isfinite(deviation) and abs(deviation) <= health_tolerance),
         "contact_number": z,
+        "excess_contact_number": z - ISOSTATIC_CONTACT_NUMBER,
         "contact_number_with_rattlers": z_all,
         "rattler_fraction": float(is_rattler.mean()),
         "n_contacts": int(len(network.pairs)),
@@ -167,13 +282,32 @@ def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float)
     }
 
 
-def _stage_summary(out: Path, run: LammpsRun, stage: str, launcher: Launcher) -> dict[str, Any]:
+def _stage_summary(out: Path, run: LammpsRun, stage: str, launcher: Launcher,
+                   protocol: str, n_atoms: int) -> dict[str, Any]:
+    """The relaxation's record from ``stage.json`` and the log.
+
+    Converged means, for both protocols, that the largest *static* (elastic) force on
+    a mobile sphere, recomputed with the velocities zeroed, is below ``f_tol``; damped
+    MD also needs the kinetic energy at its last halt below ``ke_tol``, FIRE needs
+    LAMMPS to have stopped on the force tolerance (not on its iteration limit or vdfmax).
+    """
     stats = json.loads((out / "stage.json").read_text())
-    converged = stats["max_force"] < stats["f_tol"] and stats["ke_per_sphere"] < stats["ke_tol"]
+    if int(stats["n_atoms"]) != n_atoms:
+        raise RuntimeError(f"LAMMPS holds {stats['n_atoms']} atoms, expected {n_atoms}")
     timing = run.stages[stage]
+    static_ok = stats["max_force"] < stats["f_tol"]
+    if protocol == "fire":
+        stop_reason = timing.stop_reason or "unknown"
+        converged = static_ok and stop_reason == CONVERGED_STOP
+    else:
+        converged = static_ok and stats["ke_per_sphere"] < stats["ke_tol"]
+        stop_reason = "static force tolerance" if converged else (
+            "step limit" if int(stats["steps"]) >= int(stats["max_steps"]) else "unknown")
     return {
+        "protocol": protocol,
         "steps": int(stats["steps"]),
         "max_steps": int(stats["max_steps"]),
+        "stop_reason": stop_reason,
         "final_max_force": float(stats["max_force"]),
         "final_ke_per_sphere": float(stats["ke_per_sphere"]),
         "converged": bool(converged),
@@ -202,19 +336,26 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n_small, n_large = species_counts(p.n_atoms)
+    start = time.perf_counter()
+    positions, radii = random_placement(p.n_atoms, p.r_start, p.seed)
+    write_start_data(out / "start.data", positions, radii, half_box=p.r_start + 2.0)
+    placement_seconds = time.perf_counter() - start
     variables = {
-        "n_small": n_small, "n_large": n_large, "phi_target": float(p.phi),
-        "phi_start": float(p.phi_start), "compress_time": float(p.compress_time),
-        "seed": int(p.seed), **_common_variables(p, out, templates, p.max_steps),
+        "data": str(out / "start.data"), "r_start": p.r_start,
+        "compress_time": float(p.compress_time),
+        **_common_variables(p, out, templates, _relax_steps(p, p.max_steps)),
     }
-    run = run_lammps(launcher, templates / "pack.in", variables, log)
-    relax = _stage_summary(out, run, "relax", launcher)
+    scripts = _scripts(templates, "pack.in", p, ("save.in",))
+    run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
+    relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
+    relax["placement_seconds"] = placement_seconds
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
     state = measure_state(read_dump(out / "state.dump"), p.r_out, p.k_n, p.health_tolerance)
     return {
         "kappamap_version": __version__,
         "lammps_version": run.version,
+        "protocol": p.protocol,
         "parameters": asdict(p),
         "derived": {
             "r_out": p.r_out, "n_small": n_small, "n_large": n_large, "dt": p.dt,
@@ -242,7 +383,8 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     pack_dir, out, log : Path
         Packing directory (``state.data``, ``state.dump``), output directory, LAMMPS log.
     max_steps : int, optional
-        Step limit of the relaxation; default that of the packing.
+        Step limit of a damped-MD relaxation; default that of the packing.  FIRE
+        uses ``fire.max_iterations`` of the packing's parameters.
 
     Returns
     -------
@@ -255,7 +397,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     p = PackParams(**pack_record["parameters"])
-    steps = int(max_steps if max_steps is not None else p.max_steps)
+    steps = _relax_steps(p, int(max_steps if max_steps is not None else p.max_steps))
     before = read_dump(Path(pack_dir) / "state.dump")
     r_in_before = float(before.atoms.loc[CENTRE_ID, "radius"])
     r_in = r_in_before * (1.0 + inflation / 100.0)
@@ -263,8 +405,9 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
         "data": str(Path(pack_dir) / "state.data"), "inflated_diameter": 2.0 * r_in,
         **_common_variables(p, out, templates, steps),
     }
-    run = run_lammps(launcher, templates / "inflate.in", variables, log)
-    relax = _stage_summary(out, run, "relax", launcher)
+    scripts = _scripts(templates, "inflate.in", p, ())
+    run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
+    relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     after = read_dump(out / "state.dump")
     state = measure_state(after, p.r_out, p.k_n, p.health_tolerance)
     net_before = contact_network(before.positions, before.column("radius"), p.r_out)

@@ -1,10 +1,12 @@
 # Shared helpers: config validation, the sweep table and per-point parameters.
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
+from kappamap.simulate import TEMPLATES, PackParams
 from kappamap.sweep import protocol_id, read_extra_points, run_table
 
 min_version("9.0")
@@ -13,7 +15,7 @@ min_version("9.0")
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
 
 WORKDIR = Path.cwd()
-LAMMPS_DIR = str(Path(workflow.basedir) / "workflow" / "lammps")
+LAMMPS_DIR = str(TEMPLATES)
 RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
 # one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
@@ -27,28 +29,12 @@ wildcard_constraints:
 
 
 def pack_params(wildcards):
-    """Packing parameters of one point, as stored in its record."""
+    """Packing parameters of one point (kappamap.simulate.PackParams), as stored in its record."""
     try:
         row = PACKS.loc[wildcards.point]
     except KeyError:
         raise ValueError(f"{wildcards.point} is not a point of the configured sweep")
-    sim = config["simulation"]
-    return {
-        "n_atoms": int(row.n_atoms),
-        "k_n": float(row.k_n),
-        "phi": float(row.phi),
-        "drag_ratio": float(row.drag_ratio),
-        "seed": int(row.seed),
-        "gamma_n": sim["gamma_n"],
-        "phi_start": sim["phi_start"],
-        "compress_time": sim["compress_time"],
-        "timestep": sim["timestep"],
-        "force_tolerance": sim["force_tolerance"],
-        "ke_tolerance": sim["ke_tolerance"],
-        "max_steps": sim["max_steps_pack"],
-        "check_every": sim["check_every"],
-        "health_tolerance": sim["health_tolerance"],
-    }
+    return asdict(PackParams.from_config(row, config["simulation"]))
 
 
 def inflation_value(wildcards):
@@ -63,7 +49,7 @@ def run_labels(wildcards):
     row = RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"]
     return {
         "N": str(int(row.n_atoms)),
-        "k_n [lj force/lj length^1.5]": f"{row.k_n:g}",
+        "k_n [lj pressure]": f"{row.k_n:g}",
         "phi": f"{row.phi:g}",
         "drag ratio": f"{row.drag_ratio:g}",
         "inflation [%]": f"{row.inflation:g}",

@@ -21,8 +21,10 @@ properties:
         items: {type: integer, minimum: 100, maximum: 10000000}
         default: [2000]
       k_n:
-        description: Hertz contact stiffness K_n of gran/hertz/history, pairs and wall.
-        unit: "lj force / lj length^1.5"
+        description: >
+          Hertz contact stiffness K_n of gran/hertz/history, pairs and wall (force
+          k_n delta sqrt(delta R_eff), so k_n is a pressure and P / k_n is dimensionless).
+        unit: lj pressure
         type: array
         minItems: 1
         items: {type: number, exclusiveMinimum: 0}
@@ -77,15 +79,74 @@ properties:
     type: string
     default: ""
   simulation:
-    description: Fixed parameters of the LAMMPS protocol.
+    description: Fixed parameters of the LAMMPS protocol (all of them enter the run directory's fingerprint).
     unit: "-"
     type: object
     additionalProperties: false
     default: {}
     properties:
+      protocol:
+        description: >
+          Relaxation protocol of the packing and of every inflation: "fire" (FIRE 2.0
+          minimisation of the same Hertz model, docs/relaxation.md) or "damped-md"
+          (damped Newtonian dynamics, the paper's literal protocol).
+        unit: "-"
+        type: string
+        enum: [fire, damped-md]
+        default: fire
+      fire:
+        description: Settings of LAMMPS min_style fire (min_modify keywords); used when protocol is fire.
+        unit: "-"
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          tmax:
+            description: Largest FIRE time step over the initial one (the time step of `timestep`); LAMMPS's default 10 stalled here.
+            unit: dimensionless
+            type: number
+            minimum: 1.0
+            maximum: 100.0
+            default: 4.0
+          dmax:
+            description: Largest displacement of a sphere in one FIRE iteration.
+            unit: lj length
+            type: number
+            exclusiveMinimum: 0
+            maximum: 1.0
+            default: 0.1
+          delaystep:
+            description: FIRE iterations after a restart before the time step may grow.
+            unit: iterations
+            type: integer
+            minimum: 0
+            maximum: 100000
+            default: 20
+          vdfmax:
+            description: >
+              Consecutive iterations with P(t) < 0 after which LAMMPS stops the
+              minimisation; the run then records converged = false with this stop reason.
+            unit: iterations
+            type: integer
+            minimum: 1
+            maximum: 1000000000
+            default: 1000000
+          integrator:
+            description: Time integrator of FIRE.
+            unit: "-"
+            type: string
+            enum: [eulerimplicit, verlet, leapfrog, eulerexplicit]
+            default: eulerimplicit
+          max_iterations:
+            description: Iteration limit of each FIRE relaxation (packing and inflation); reaching it gives converged = false.
+            unit: iterations
+            type: integer
+            minimum: 1
+            maximum: 1000000000
+            default: 2000000
       gamma_n:
         description: Normal contact damping gamma_n of gran/hertz/history (pairs and wall); the paper uses 500.
-        unit: "1 / (lj time lj length^0.5)"
+        unit: "1 / (lj time lj length)"
         type: number
         minimum: 0
         maximum: 1.0e+6
@@ -114,35 +175,37 @@ properties:
         maximum: 1.0
         default: null
       force_tolerance:
-        description: Convergence when the largest force on a mobile sphere is below this (and the kinetic energy test passes).
+        description: >
+          Convergence when the largest static (elastic) force on a mobile sphere, recomputed
+          with the velocities zeroed, is below this (both protocols; damped MD also needs the kinetic energy test).
         unit: lj force
         type: number
         exclusiveMinimum: 0
         maximum: 1.0
         default: 1.0e-7
       ke_tolerance:
-        description: Convergence also needs the kinetic energy per mobile sphere below this.
+        description: Damped-MD convergence also needs the kinetic energy per mobile sphere below this.
         unit: lj energy
         type: number
         exclusiveMinimum: 0
         maximum: 1.0
         default: 1.0e-14
       max_steps_pack:
-        description: Step limit of the packing's relaxation (after compression); reaching it gives converged = false.
+        description: Step limit of the packing's damped-MD relaxation (after compression); reaching it gives converged = false.
         unit: time steps
         type: integer
         minimum: 1
         maximum: 1000000000
         default: 2000000
       max_steps_inflate:
-        description: Step limit of the relaxation after inflation; reaching it gives converged = false.
+        description: Step limit of the damped-MD relaxation after inflation; reaching it gives converged = false.
         unit: time steps
         type: integer
         minimum: 1
         maximum: 1000000000
         default: 1000000
       check_every:
-        description: Steps between two convergence checks.
+        description: Steps between two convergence checks of damped MD.
         unit: time steps
         type: integer
         minimum: 1
