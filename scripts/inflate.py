@@ -22,6 +22,6 @@ except Exception:
     log.exception("inflation failed")
     raise
 infl = record["inflation"]
-log.info("relaxation: %d steps, converged = %s, max force %.3g lj force, contacts changed %d",
-         infl["steps"], infl["converged"], infl["final_max_force"], infl["contacts_changed"])
+log.info("relaxation: %d steps, stop: %s, converged = %s, static max force %.3g lj force, contacts changed %d",
+         infl["steps"], infl["stop_reason"], infl["converged"], infl["final_max_force"], infl["contacts_changed"])
 write_json(Path(sm.output.record), record)

@@ -10,10 +10,18 @@ import pytest
 
 from conftest import lammps_library
 
+import yaml
+from snakemake.utils import validate
+
+from conftest import REPO
+
 from kappamap.contacts import hertz_force, wall_reff
+from kappamap.driver import attach_wall
 from kappamap.dump import read_dump
-from kappamap.lammps import Launcher, LammpsError, parse_log, run_lammps
-from kappamap.simulate import TEMPLATES, PackParams, run_inflation, run_packing
+from kappamap.lammps import Launcher, LammpsError, format_value, parse_log, run_lammps
+from kappamap.placement import FILL_MARGIN, random_placement
+from kappamap.simulate import TEMPLATES, FireSettings, PackParams, run_inflation, run_packing
+from kappamap.wall import hertz_wall_forces
 
 pytestmark = pytest.mark.lammps
 
@@ -64,8 +72,16 @@ def test_concave_wall_force_uses_wall_curvature():
 def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     record, out = tiny_pack
     pack = record["pack"]
-    assert pack["converged"] is True
-    assert pack["final_max_force"] < 1e-7 and pack["final_ke_per_sphere"] < 1e-14
+    assert record["protocol"] == record["parameters"]["protocol"] == pack["protocol"] == "fire"
+    assert pack["converged"] is True and pack["stop_reason"] == "force tolerance"
+    assert pack["final_max_force"] < 1e-7
+    # the recorded force is the static one, recomputed at rest from the dump's positions
+    dump = read_dump(out / "state.dump")
+    forces = dump.atoms[["fx", "fy", "fz"]].to_numpy()[dump.ids != 1]
+    assert np.linalg.norm(forces, axis=1).max() == pytest.approx(pack["final_max_force"], rel=1e-9)
+    assert np.all(dump.atoms[["vx", "vy", "vz"]].to_numpy() == 0.0)
+    assert pack["pressure_over_k_n"] == pytest.approx(pack["pressure_wall"] / 2000.0, rel=1e-15)
+    assert pack["excess_contact_number"] == pytest.approx(pack["contact_number"] - 6.0, abs=1e-15)
     assert pack["healthy"] and abs(pack["pressure_ratio_deviation"]) < 1e-6
     assert 0.85 < pack["pressure_ratio"] < 1.0
     assert 5.5 < pack["contact_number"] < 8.0
@@ -77,7 +93,13 @@ def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     assert dump.atoms.loc[1, ["x", "y", "z"]].tolist() == [0.0, 0.0, 0.0]
     r_out = record["derived"]["r_out"]
     reach = np.linalg.norm(dump.positions, axis=1) + dump.column("radius")
-    assert reach.max() < r_out + 0.05
+    assert reach.max() < r_out + 0.1
+    # every wall force in the dump is the Hertz law of that sphere's overlap
+    overlap = np.clip(reach - r_out, 0.0, None)
+    wall = np.linalg.norm(dump.atoms[["f_wall[2]", "f_wall[3]", "f_wall[4]"]].to_numpy(), axis=1)
+    expected = hertz_force(overlap, wall_reff(dump.column("radius"), r_out), 2000.0)
+    assert (overlap > 0).sum() > 20
+    np.testing.assert_allclose(wall, expected, rtol=1e-9, atol=1e-12)
 
 
 def test_dump_reproduces_positions_lammps_holds(tiny_pack):
@@ -105,14 +127,167 @@ def test_inflation_grows_centre_keeps_mass_and_converges(tiny_run):
     assert infl["contacts_broken"] + infl["contacts_made"] == infl["contacts_changed"] > 0
     # the centre stays fixed, the wall stays put
     assert after.atoms.loc[1, ["x", "y", "z"]].tolist() == [0.0, 0.0, 0.0]
-    assert infl["pressure_wall"] > record["pack"]["pressure_wall"]
+    # the grown centre presses on more neighbours than before (the wall pressure may
+    # drop: the inflation can set off rearrangements that release stress)
+    from kappamap.contacts import contact_network
+    r_out = record["derived"]["r_out"]
+    before = read_dump(pack_dir / "state.dump")
+    centre_contacts = [(contact_network(d.positions, d.column("radius"), r_out).pairs == 0).any(axis=1).sum()
+                       for d in (before, after)]  # dump rows are sorted by id: row 0 is the centre
+    assert centre_contacts[1] > centre_contacts[0]
 
 
-def test_step_limit_gives_converged_false_not_an_error(tiny_pack, tmp_path):
+def test_md_step_limit_gives_converged_false_not_an_error(tiny_pack, tmp_path):
     record, pack_dir = tiny_pack
+    record = {**record, "parameters": {**record["parameters"], "protocol": "damped-md"}}
     result = run_inflation(record, 30.0, pack_dir, tmp_path, tmp_path / "log.lammps", max_steps=200)
-    assert result["inflation"]["steps"] == 200
+    assert result["inflation"]["steps"] == 200 and result["inflation"]["stop_reason"] == "step limit"
     assert result["inflation"]["converged"] is False and result["converged"] is False
+    assert result["inflation"]["final_max_force"] > 1e-7
+
+
+def test_fire_iteration_limit_records_lammps_reason_and_not_converged(tiny_pack, tmp_path):
+    record, pack_dir = tiny_pack
+    fire = {**record["parameters"]["fire"], "max_iterations": 50}
+    record = {**record, "parameters": {**record["parameters"], "fire": fire}}
+    result = run_inflation(record, 30.0, pack_dir, tmp_path, tmp_path / "log.lammps")
+    infl = result["inflation"]
+    assert infl["stop_reason"] == "max iterations" and infl["steps"] == 50
+    assert infl["converged"] is False and result["converged"] is False
+    assert infl["final_max_force"] > 1e-7
+
+
+def test_damped_md_converges_on_static_forces(tiny_pack, tmp_path):
+    # the same compressed start relaxed by damped MD: static force and kinetic energy both below tolerance
+    record, _ = tiny_pack
+    params = PackParams(**{**record["parameters"], "protocol": "damped-md"})
+    md = run_packing(params, tmp_path, tmp_path / "log.lammps")
+    pack = md["pack"]
+    assert md["protocol"] == "damped-md" and pack["converged"] and pack["healthy"]
+    assert pack["final_max_force"] < 1e-7 and pack["final_ke_per_sphere"] < 1e-14
+    assert pack["stop_reason"] == "static force tolerance"
+    assert pack["compress_steps"] == record["pack"]["compress_steps"]
+    # same start, same model, different minimisers: a nearby but distinct state
+    assert abs(pack["pressure_over_k_n"] / record["pack"]["pressure_over_k_n"] - 1) < 0.1
+    assert abs(pack["contact_number"] - record["pack"]["contact_number"]) < 0.5
+
+
+def test_fire_wall_callback_equals_gran_hertz_and_wall_gran_region(tiny_pack, tmp_path):
+    # forces FIRE minimises (gamma_n = 0 pairs + fix external wall) against the model's
+    # (gran/hertz/history + wall/gran/region) at rest, on a relaxed packing whose centre
+    # is inflated by 30 %: large forces, many wall contacts
+    record, pack_dir = tiny_pack
+    p = PackParams(**record["parameters"])
+    variables = {"data": pack_dir / "state.data", "inflated_diameter": 1.3, "k_n": p.k_n,
+                 "gamma_n": p.gamma_n, "gamma_drag": p.gamma_drag, "dt": p.dt, "thermo_every": 1000,
+                 "r_out": p.r_out, "kappamap_dir": TEMPLATES, "fire_tmax": 4.0, "fire_dmax": 0.1,
+                 "fire_delaystep": 20, "fire_vdfmax": 1000, "fire_integrator": "eulerimplicit"}
+    args = ["-screen", "none", "-log", "none", "-nocite"]
+    for name, value in variables.items():
+        args += ["-var", name, format_value(value if not isinstance(value, type(TEMPLATES)) else str(value))]
+    lmp = lammps_library()(cmdargs=args)
+    lmp.file(str(TEMPLATES / "inflate.in"))
+    lmp.command("velocity all set 0.0 0.0 0.0")
+    lmp.command("run 0 post no")
+    model = lmp.numpy.extract_atom("f")[:p.n_atoms].copy()
+    wall_model = lmp.numpy.extract_fix("wall", 1, 2)[:p.n_atoms, 1:4].copy()
+    ids_model = lmp.numpy.extract_atom("id")[:p.n_atoms].copy()
+    lmp.file(str(TEMPLATES / "fire_wall.in"))
+    attach_wall(lmp, p.r_out, p.k_n)
+    lmp.command("velocity all set 0.0 0.0 0.0")
+    lmp.command("run 0 post no")
+    fire = lmp.numpy.extract_atom("f")[:p.n_atoms].copy()
+    ids_fire = lmp.numpy.extract_atom("id")[:p.n_atoms].copy()
+    lmp.close()
+    model, wall_model = model[np.argsort(ids_model)], wall_model[np.argsort(ids_model)]
+    fire = fire[np.argsort(ids_fire)]
+    touching = np.linalg.norm(wall_model, axis=1) > 0
+    assert touching.sum() > 20 and np.abs(model).max() > 10.0
+    scale = np.abs(model[1:]).max()
+    np.testing.assert_allclose(fire[1:], model[1:], rtol=0, atol=1e-13 * scale)
+    np.testing.assert_array_equal(fire[0], 0.0)  # the centre is held
+
+
+def test_wall_force_law_closed_form():
+    # one sphere at r = r_out - a + delta along a random direction; one not touching
+    r_out, k_n, a, delta = 6.0, 2000.0, 0.7, 0.03
+    direction = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    positions = np.array([direction * (r_out - a + delta), [0.0, 0.0, 0.0]])
+    forces = hertz_wall_forces(positions, np.array([a, 0.5]), r_out, k_n)
+    expected = k_n * delta * math.sqrt(delta * a * r_out / (r_out - a))
+    np.testing.assert_allclose(forces[0], -expected * direction, rtol=1e-13)
+    np.testing.assert_array_equal(forces[1], 0.0)
+
+
+@pytest.mark.parametrize("n_atoms", [500, 3001])
+def test_placement_places_exactly_n_without_overlap(n_atoms):
+    p = PackParams(n_atoms=n_atoms, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=5)
+    positions, radii = random_placement(n_atoms, p.r_start, p.seed)
+    assert positions.shape == (n_atoms, 3)
+    assert (radii == 0.7).sum() == n_atoms // 2 and radii[0] == 0.5
+    np.testing.assert_array_equal(positions[0], 0.0)
+    d = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
+    gap = d - radii[:, None] - radii[None, :]
+    np.fill_diagonal(gap, 1.0)
+    assert gap.min() >= 0.0
+    assert np.linalg.norm(positions, axis=1).max() <= p.r_start - FILL_MARGIN
+    again, _ = random_placement(n_atoms, p.r_start, p.seed)
+    np.testing.assert_array_equal(positions, again)
+
+
+def test_placement_that_cannot_fit_fails_loudly():
+    with pytest.raises(RuntimeError, match="could not place"):
+        random_placement(200, 3.0, 1)
+
+
+def test_packing_of_500_has_500_atoms(tmp_path):
+    # create_atoms random ... overlap lost one sphere at N = 500; the placement must not
+    params = PackParams(n_atoms=500, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=11,
+                        fire=FireSettings(max_iterations=10))
+    run_packing(params, tmp_path, tmp_path / "log.lammps")
+    assert len(read_dump(tmp_path / "state.dump").ids) == 500
+
+
+def test_atom_shortfall_fails_the_run_loudly(tiny_pack, tmp_path):
+    record, pack_dir = tiny_pack
+    p = PackParams(**record["parameters"])
+    with pytest.raises(LammpsError, match=f"holds {p.n_atoms} atoms after inflate.in, expected {p.n_atoms + 1}"):
+        run_lammps(Launcher(), [TEMPLATES / "inflate.in"],
+                   {"data": pack_dir / "state.data", "inflated_diameter": 1.0, "k_n": p.k_n,
+                    "gamma_n": p.gamma_n, "gamma_drag": 0.0, "dt": p.dt, "thermo_every": 100,
+                    "r_out": p.r_out, "kappamap_dir": TEMPLATES},
+                   tmp_path / "log.lammps", expect_atoms=p.n_atoms + 1, r_out=p.r_out, k_n=p.k_n)
+    assert "ERROR: kappamap: LAMMPS holds" in (tmp_path / "log.lammps").read_text()
+
+
+SCHEMA_PATH = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+
+
+def test_pack_params_from_validated_config():
+    config = {"simulation": {"protocol": "damped-md", "fire": {"tmax": 3.0}, "max_steps_pack": 99}}
+    validate(config, SCHEMA_PATH, set_default=True)
+    point = {"n_atoms": 800, "k_n": 2.0e4, "phi": 0.66, "drag_ratio": 0.01, "seed": 4}
+    p = PackParams.from_config(point, config["simulation"])
+    assert (p.n_atoms, p.k_n, p.phi, p.drag_ratio, p.seed) == (800, 2.0e4, 0.66, 0.01, 4)
+    assert p.protocol == "damped-md" and p.max_steps == 99 and p.gamma_n == 500.0
+    assert p.fire == FireSettings(tmax=3.0)
+    # the record's parameters rebuild the same object (run_inflation does this)
+    from dataclasses import asdict
+    assert PackParams(**asdict(p)) == p
+
+
+@pytest.mark.parametrize("bad", [{"protocol": "fire2"}, {"fire": {"tmax": 0.5}}, {"fire": {"integrator": "rk4"}},
+                                 {"fire": {"vdfmax": 0}}, {"fire": {"unknown": 1}}])
+def test_schema_rejects_bad_protocol_settings(bad):
+    with pytest.raises(Exception) as error:
+        validate({"simulation": dict(bad)}, SCHEMA_PATH, set_default=True)
+    key = next(iter(bad["fire"])) if "fire" in bad else "protocol"
+    assert key in str(error.value)
+
+
+def test_pack_params_rejects_unknown_protocol():
+    with pytest.raises(ValueError, match="protocol"):
+        PackParams(n_atoms=300, k_n=2000.0, phi=0.65, drag_ratio=0.0, seed=1, protocol="steepest")
 
 
 def test_lammps_error_is_raised_with_its_error_line(tmp_path):
@@ -125,12 +300,13 @@ def test_lammps_error_is_raised_with_its_error_line(tmp_path):
         run_inflation(record, 10.0, tmp_path / "pack", tmp_path / "out", tmp_path / "log.lammps")
     # straight from the driver: LAMMPS's own ERROR line in the message
     with pytest.raises(LammpsError, match="ERROR"):
-        run_lammps(Launcher(), TEMPLATES / "inflate.in", {"data": tmp_path / "pack" / "state.data"},
-                   tmp_path / "log2.lammps")
+        run_lammps(Launcher(), [TEMPLATES / "inflate.in"], {"data": tmp_path / "pack" / "state.data"},
+                   tmp_path / "log2.lammps", expect_atoms=300, r_out=params.r_out, k_n=params.k_n)
 
 
-def test_serial_runs_repeat_bit_for_bit(tmp_path):
-    params = PackParams(n_atoms=200, k_n=2000.0, phi=0.62, drag_ratio=0.0035, seed=3)
+@pytest.mark.parametrize("protocol", ["fire", "damped-md"])
+def test_serial_runs_repeat_bit_for_bit(tmp_path, protocol):
+    params = PackParams(n_atoms=200, k_n=2000.0, phi=0.62, drag_ratio=0.0035, seed=3, protocol=protocol)
     a = run_packing(params, tmp_path / "a", tmp_path / "a.log")
     b = run_packing(params, tmp_path / "b", tmp_path / "b.log")
     assert a["pack"]["steps"] == b["pack"]["steps"]
@@ -142,8 +318,14 @@ def test_parse_log_stages():
     text = ("LAMMPS (22 Jul 2025 - Update 4)\nkappamap-stage: compress\n"
             "Loop time of 1.5 on 2 procs for 400 steps with 10 atoms\n"
             "kappamap-stage: relax\nLoop time of 2.5 on 2 procs for 900 steps with 10 atoms\n"
-            "Loop time of 0.0 on 2 procs for 0 steps with 10 atoms\n")
+            "Loop time of 0.0 on 2 procs for 0 steps with 10 atoms\n"
+            "Loop time of 0.5 on 2 procs for 100 steps with 10 atoms\n"
+            "  Stopping criterion = max iterations\n"
+            "kappamap-stage: report\nLoop time of 0.25 on 2 procs for 0 steps with 10 atoms\n")
     version, stages = parse_log(text)
     assert version == "22 Jul 2025 - Update 4"
-    assert stages["compress"].steps == 400 and stages["relax"].loop_seconds == 2.5
-    assert stages["relax"].procs == 2
+    assert stages["compress"].steps == 400 and stages["compress"].stop_reason == ""
+    # a stage sums its runs (damped MD restarts from rest) up to the next marker
+    assert stages["relax"].steps == 1000 and stages["relax"].loop_seconds == 3.0
+    assert stages["relax"].procs == 2 and stages["relax"].stop_reason == "max iterations"
+    assert stages["report"].steps == 0

@@ -132,7 +132,7 @@ def test_tiny_sweep_phase_map(tiny_sweep):
     # the gallery links every run's figure by a path that resolves from the page, labelled with units
     links = re.findall(r'<a href="([^"]+profile\.png)"', page)
     assert len(links) == 8 and all((tiny_sweep / "results" / link).exists() for link in links)
-    assert page.count("lj force/lj length^1.5") >= 8
+    assert page.count("k_n = 2000 lj pressure") + page.count("k_n = 200000 lj pressure") >= 8
     for name in ("phase_map", "ensemble_profiles", "kappa_scatter"):
         for suffix in (".png", ".pdf"):
             assert (tiny_sweep / "results" / (name + suffix)).stat().st_size > 1000, name + suffix
@@ -147,7 +147,7 @@ def test_snakemake_report_holds_the_phase_map_and_labelled_run_figures(tiny_swee
     for figure in ("phase_map.png", "ensemble_profiles.png", "kappa_scatter.png"):
         assert any(n.endswith(figure) for n in names), figure
     assert sum(n.endswith("profile.png") for n in names) == 8
-    for label in ("Phase map", "Runs", "inflation [%]", "k_n [lj force/lj length^1.5]"):
+    for label in ("Phase map", "Runs", "inflation [%]", "k_n [lj pressure]"):
         assert label in report_text, label
 
 

@@ -20,7 +20,7 @@ PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
 def parameter_label(n_atoms: int, k_n: float, phi: float, inflation: float, drag_ratio: float, seed: int,
                     converged: bool) -> str:
     """A run's parameters with their units, e.g. for a figure title (inflation in percent)."""
-    return (f"N = {int(n_atoms)}, k_n = {k_n:g} lj force/lj length^1.5, phi = {phi:g}, "
+    return (f"N = {int(n_atoms)}, k_n = {k_n:g} lj pressure, phi = {phi:g}, "
             f"inflation {inflation:g} %, drag ratio {drag_ratio:g}, seed {int(seed)}"
             + ("" if converged else "  [NOT CONVERGED]"))
 

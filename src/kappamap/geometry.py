@@ -66,9 +66,9 @@ def auto_timestep(k_n: float, gamma_n: float, mass: float = MASS) -> float:
     Parameters
     ----------
     k_n : float
-        Hertz contact stiffness [lj force / lj length^1.5].
+        Hertz contact stiffness [lj pressure].
     gamma_n : float
-        Normal contact damping of ``gran/hertz/history`` [1 / (lj time lj length^0.5)].
+        Normal contact damping of ``gran/hertz/history`` [1 / (lj time lj length)].
     mass : float
         Sphere mass [lj mass].
     """
@@ -96,9 +96,9 @@ def contact_damping_ratio(gamma_n: float, k_n: float, overlap_reff: float = 1.0)
     Parameters
     ----------
     gamma_n : float
-        Normal damping [1 / (lj time lj length^0.5)].
+        Normal damping [1 / (lj time lj length)].
     k_n : float
-        Hertz stiffness [lj force / lj length^1.5].
+        Hertz stiffness [lj pressure].
     overlap_reff : float
         delta * R_eff of the contact [lj length^2]; 1 gives the reference ratio.
     """

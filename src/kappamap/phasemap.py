@@ -29,7 +29,7 @@ FILL_INT = -1
 
 COORD_ATTRS: dict[str, tuple[str, str]] = {
     "n_atoms": ("dimensionless", "number of spheres (centre included)"),
-    "k_n": ("lj force / lj length^1.5", "Hertz contact stiffness K_n"),
+    "k_n": ("lj pressure", "Hertz contact stiffness K_n (force k_n delta sqrt(delta R_eff))"),
     "phi": ("dimensionless", "target packing fraction"),
     "drag_ratio": ("dimensionless", "drag damping ratio gamma_drag / (2 sqrt(m k_n))"),
     "inflation": ("percent", "growth of the centre sphere's radius"),
@@ -50,6 +50,10 @@ VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
     "r_in": (("inflation", "r_in"), "lj length", "radius of the inflated centre sphere"),
     "r_out": (("derived", "r_out"), "lj length", "wall radius"),
     "pressure": (("pack", "pressure_wall"), "lj pressure", "wall pressure of the packing before inflation"),
+    "pressure_over_k_n": (("pack", "pressure_over_k_n"), "dimensionless",
+                          "wall pressure over k_n of the packing before inflation"),
+    "excess_contact_number": (("pack", "excess_contact_number"), "dimensionless",
+                              "Z - 6, Z without rattlers (packing)"),
     "pressure_virial": (("pack", "pressure_virial"), "lj pressure", "pair virial pressure before inflation"),
     "pressure_after": (("inflation", "pressure_wall"), "lj pressure", "wall pressure after inflation"),
     "pressure_ratio_deviation": (("pack", "pressure_ratio_deviation"), "dimensionless",

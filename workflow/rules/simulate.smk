@@ -1,4 +1,5 @@
-# Simulation stage: one packing per point, one inflation per run.
+# Simulation stage: one packing per point, one inflation per run, relaxed with
+# config simulation.protocol (templates: kappamap/templates, package data).
 # How LAMMPS is launched (config "lammps") is read by the scripts, not passed as
 # params, so that changing it triggers no rerun.  Resources: `threads` = ranks
 # reserves the cores locally; under SLURM one task per rank (tasks, cpus_per_task),
