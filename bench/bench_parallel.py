@@ -1,6 +1,6 @@
 """Steps per second of the re-relaxation at the paper's size for 1 and 2 MPI ranks and OPENMP.
 
-Runs ``inflate.in`` for a fixed number of steps (a convergence tolerance that
+Runs ``inflate.in`` with damped MD for a fixed number of steps (a convergence tolerance that
 cannot be met) on a relaxed N = 42876 packing: serial, ``mpirun -np 2``, and
 ``-sf omp`` with 2 threads.  The packing is the paper-scale one of the
 workflow if it exists (results/runs/.../n_atoms~42876/...), else one is built.
@@ -41,8 +41,9 @@ def main() -> None:
             run_packing(PackParams(n_atoms=42876, k_n=2e5, phi=0.70, drag_ratio=0.0035, seed=1), pack_dir,
                         pack_dir / "log.lammps", launcher=Launcher(ranks=2, mpi="mpirun"))
         record = json.loads((pack_dir / "pack.json").read_text())
-        # a tolerance that is never met: exactly --steps steps
-        record["parameters"] = {**record["parameters"], "force_tolerance": 1e-300, "ke_tolerance": 1e-300}
+        # damped MD with a tolerance that is never met: exactly --steps steps
+        record["parameters"] = {**record["parameters"], "force_tolerance": 1e-300, "ke_tolerance": 1e-300,
+                                "protocol": "damped-md"}
         rows = []
         for name, launcher in [("1 rank", Launcher()), ("2 MPI ranks", Launcher(ranks=2, mpi="mpirun")),
                                ("1 rank x 2 OpenMP threads", Launcher(omp_threads=2))]:

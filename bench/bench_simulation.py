@@ -25,8 +25,9 @@ from kappamap.simulate import PackParams, run_inflation, run_packing
 OUT = Path(__file__).resolve().parent / "results"
 
 
-def one_point(n: int, k_n: float, phi: float, seed: int, work: Path, launcher: Launcher) -> dict:
-    params = PackParams(n_atoms=n, k_n=k_n, phi=phi, drag_ratio=0.0035, seed=seed)
+def one_point(n: int, k_n: float, phi: float, seed: int, work: Path, launcher: Launcher,
+              protocol: str = "damped-md") -> dict:
+    params = PackParams(n_atoms=n, k_n=k_n, phi=phi, drag_ratio=0.0035, seed=seed, protocol=protocol)
     pack_dir = work / f"pack_{n}_{k_n:g}_{phi}_{launcher.ranks}"
     t0 = time.perf_counter()
     record = run_packing(params, pack_dir, pack_dir / "log.lammps", launcher=launcher)
@@ -66,6 +67,8 @@ def main() -> None:
     parser.add_argument("--phi", type=float, nargs="+", default=[0.65, 0.70])
     parser.add_argument("--mpi-k-n", type=float, default=2000.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--protocol", choices=["damped-md", "fire"], default="damped-md",
+                        help="relaxation protocol (bench/bench_protocols.py compares the two)")
     parser.add_argument("--no-mpi", action="store_true")
     parser.add_argument("--output", type=Path, default=OUT / "simulation.json")
     args = parser.parse_args()
@@ -75,11 +78,12 @@ def main() -> None:
         for n in args.n:
             for k_n in args.k_n:
                 for phi in args.phi:
-                    rows.append(one_point(n, k_n, phi, args.seed, work, Launcher()))
+                    rows.append(one_point(n, k_n, phi, args.seed, work, Launcher(), args.protocol))
                     print(json.dumps(rows[-1]), flush=True)
         if not args.no_mpi:
             n = max(args.n)
-            rows.append(one_point(n, args.mpi_k_n, 0.65, args.seed, work, Launcher(ranks=2, mpi="mpirun")))
+            rows.append(one_point(n, args.mpi_k_n, 0.65, args.seed, work, Launcher(ranks=2, mpi="mpirun"),
+                                  args.protocol))
             print(json.dumps(rows[-1]), flush=True)
     header = ("N", "k_n", "phi", "ranks", "dt", "pack steps/s", "+10% steps/s", "+30% steps/s",
               "point s", "loop share", "Matom-steps/s", "conv")
