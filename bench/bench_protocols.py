@@ -163,9 +163,11 @@ def part_driver(args) -> None:
 
 
 def part_n5000(args) -> None:
+    phis = args.phis or [0.65, 0.647]
+    key = "n5000" if args.phis is None else "n5000_phi" + "_".join(f"{phi:g}" for phi in phis)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for phi in (0.65, 0.647):
+        for phi in phis:
             for seed in args.seeds:
                 for protocol in PROTOCOLS:
                     p = PackParams(n_atoms=5000, k_n=2000.0, phi=phi, drag_ratio=0.0035, seed=seed,
@@ -189,15 +191,18 @@ def part_n5000(args) -> None:
                     row["load_after"] = load()
                     rows.append(row)
                     print(json.dumps(row), flush=True)
-                    merge("n5000", rows)
+                    merge(key, rows)
 
 
 def part_big(args) -> None:
+    from kappamap.simulate import FireSettings
+
     n = 42876
     with tempfile.TemporaryDirectory() as tmp:
         p = PackParams(n_atoms=n, k_n=2000.0, phi=0.647, drag_ratio=0.0035, seed=args.seeds[0],
-                       protocol=args.protocol)
-        work = Path(tmp) / "big"
+                       protocol=args.protocol, fire=FireSettings(max_iterations=args.max_iterations),
+                       max_steps=args.max_iterations)
+        work = Path(args.workdir) if args.workdir else Path(tmp) / "big"
         t0 = time.perf_counter()
         row = {"n_atoms": n, "k_n": 2000.0, "phi": 0.647, "seed": p.seed, "protocol": p.protocol,
                "ranks": 2, "load_before": load()}
@@ -254,7 +259,7 @@ def part_phij(args) -> None:
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for phi in args.phis:
+        for phi in args.phis or [0.60, 0.61, 0.615, 0.62, 0.625, 0.63, 0.64, 0.66, 0.70]:
             for seed in args.seeds:
                 p = PackParams(n_atoms=args.n, k_n=2000.0, phi=phi, drag_ratio=0.0035, seed=seed, protocol="fire")
                 work = Path(tmp) / f"{phi}_{seed}"
@@ -287,7 +292,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--n", type=int, default=3000)
     parser.add_argument("--protocol", default="fire")
-    parser.add_argument("--phis", type=float, nargs="+", default=[0.645, 0.65, 0.66, 0.68, 0.70])
+    parser.add_argument("--max-iterations", type=int, default=2_000_000,
+                        help="big: iteration (FIRE) or step (MD) limit of the relaxation")
+    parser.add_argument("--workdir", default=None, help="big: keep the run's files here")
+    parser.add_argument("--phis", type=float, nargs="+", default=None,
+                        help="n5000: default 0.65 0.647; phij: default 0.60 ... 0.70")
     args = parser.parse_args()
     globals()[f"part_{args.part}"](args)
 
