@@ -257,11 +257,14 @@ def part_dependence(args) -> None:
 def part_phij(args) -> None:
     from scipy.optimize import curve_fit
 
+    from kappamap.simulate import FireSettings
+
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for phi in args.phis or [0.60, 0.61, 0.615, 0.62, 0.625, 0.63, 0.64, 0.66, 0.70]:
             for seed in args.seeds:
-                p = PackParams(n_atoms=args.n, k_n=2000.0, phi=phi, drag_ratio=0.0035, seed=seed, protocol="fire")
+                p = PackParams(n_atoms=args.n, k_n=2000.0, phi=phi, drag_ratio=0.0035, seed=seed, protocol="fire",
+                               fire=FireSettings(max_iterations=args.max_iterations))
                 work = Path(tmp) / f"{phi}_{seed}"
                 record = run_packing(p, work, work / "log.lammps")
                 pack = record["pack"]
@@ -271,7 +274,8 @@ def part_phij(args) -> None:
                 print(json.dumps(rows[-1]), flush=True)
     phi = np.array([r["phi"] for r in rows])
     pressure = np.array([r["pressure_over_k_n"] for r in rows])
-    ok = pressure > 1e-7
+    # converged, jammed packings only (an unjammed state relaxes to P = 0 within round-off)
+    ok = (pressure > 1e-7) & np.array([r["converged"] for r in rows])
 
     def law(x, log_a, phi_j, alpha):
         return log_a + alpha * np.log(np.clip(x - phi_j, 1e-9, None))
