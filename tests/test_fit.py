@@ -54,7 +54,7 @@ def test_recovers_known_kappa(kappa2, sem_scale):
     rng = np.random.default_rng(12345)
     y, sem = synthetic(kappa2, sem_scale, rng)
     res = fit(y, sem)
-    assert res.response == "anomalous", res.reason
+    assert res.response == ("anomalous" if kappa2 > 0 else "fast-decay"), res.reason
     assert np.sign(res.kappa2) == np.sign(kappa2)
     assert abs(res.kappa2 - kappa2) <= 2.5 * res.kappa2_err
     assert abs(res.kappa - math.sqrt(abs(kappa2))) <= 2.5 * res.kappa_err
@@ -147,7 +147,7 @@ def test_strong_screening_is_anomalous():
     for k2, sem_scale in ((0.787, 2e-4), (0.45, 2e-4), (-0.3, 2e-5)):
         for _ in range(10):
             y, sem = synthetic(k2, sem_scale, rng)
-            assert fit(y, sem).response == "anomalous"
+            assert fit(y, sem).response == ("anomalous" if k2 > 0 else "fast-decay")
 
 
 def test_understated_errors_do_not_fake_anomalous():

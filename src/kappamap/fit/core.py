@@ -1,0 +1,427 @@
+"""Fits of one profile (:func:`fit_profile`) and of all seeds of a point (:func:`fit_joint`).
+
+Both go through the same steps: usable shells (:mod:`.selection`), whitening
+by the shell covariance (:mod:`.covariance`), the kappa search and its
+profile-likelihood interval (:mod:`.search`), the evidence, and the class
+(:mod:`.classify`).  A single run is a joint fit of one seed.
+
+Error inflation (inflate, never deflate)
+----------------------------------------
+If the screened (more general) fit has ``chi2 / dof > 1`` the errors are
+scaled by ``error_scale = sqrt(chi2_screened / dof_screened)`` (PDG-style):
+the interval threshold becomes ``Delta chi2 = error_scale**2``, the d0 errors
+grow and the chi2 entering the BICs, the likelihood ratio, ``snr`` and the
+classical acceptance p-value ``p_classical`` are divided by
+``error_scale**2``, so every decision uses the same errors
+(``p_classical_stated`` keeps the p-value with the stated errors).  A chi2
+per dof below 1 is not used to shrink errors.  ``inflate_errors=False``
+switches this off (for an error model that is known to be right).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import chdtrc
+
+from kappamap.fit.classify import DecisionRule, classify
+from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
+from kappamap.fit.result import FitResult
+from kappamap.fit.search import (
+    DEFAULT_GRID_STEP,
+    Block,
+    Problem,
+    Search,
+    default_bounds,
+    kappa_interval,
+    search_kappa,
+    signed_kappa2,
+)
+from kappamap.fit.selection import DEFAULT_MIN_COUNT, MIN_SHELLS, select_shells
+from kappamap.models import screened_basis
+
+if TYPE_CHECKING:  # xarray is only needed by the caller of fit_dataset
+    import xarray as xr
+
+__all__ = ["ProfileInput", "fit_profile", "fit_joint", "fit_dataset", "profile_input"]
+
+_NAN = math.nan
+_RULE_FIELDS = {f.name for f in fields(DecisionRule)}
+
+
+@dataclass
+class ProfileInput:
+    """One seed's shell profile (arrays of shape (n,), ``cov`` (n, n)); lengths in lj length.
+
+    ``r`` radii; ``d_r`` shell means; ``d_r_sem`` standard errors; ``count``
+    particles per shell (None: no cut); ``cov`` covariance [lj length**2]
+    (None: independent shells with ``d_r_sem``); ``r_spread`` radial spread
+    of the particles per shell (None: point evaluation).
+    """
+
+    r: ArrayLike
+    d_r: ArrayLike
+    d_r_sem: ArrayLike
+    count: ArrayLike | None = None
+    cov: ArrayLike | None = None
+    r_spread: ArrayLike | None = None
+
+
+def _rule_of(rule: DecisionRule | None, overrides: Mapping[str, Any]) -> DecisionRule:
+    unknown = set(overrides) - _RULE_FIELDS
+    if unknown:
+        raise TypeError(f"unknown fit options {sorted(unknown)}; decision-rule options are "
+                        f"{sorted(_RULE_FIELDS)}")
+    base = rule or DecisionRule()
+    return DecisionRule(**{**base.as_dict(), **{k: float(v) for k, v in overrides.items()}})
+
+
+def fit_profile(
+    r: ArrayLike,
+    d_r: ArrayLike,
+    d_r_sem: ArrayLike,
+    count: ArrayLike | None,
+    r_out: float,
+    r_in: float,
+    *,
+    cov: ArrayLike | None = None,
+    r_spread: ArrayLike | None = None,
+    **options: Any,
+) -> FitResult:
+    """Fit the classical and the screened model to one profile and classify the response.
+
+    Parameters
+    ----------
+    r : array_like, shape (n,)
+        Shell radii (centres or mean particle radii) [lj length].
+    d_r : array_like, shape (n,)
+        Shell-mean radial displacement [lj length].
+    d_r_sem : array_like, shape (n,)
+        Its standard error [lj length]; shells with NaN or non-positive values are dropped.
+    count : array_like, shape (n,), or None
+        Particles per shell; shells with ``count < min_count`` are dropped (None: no cut).
+    r_out : float
+        Wall radius [lj length], where both models vanish.
+    r_in : float
+        Physical radius of the inflated sphere [lj length]; ``d0`` is the model
+        there.  NaN gives NaN ``d0``.
+    cov : array_like, shape (n, n), optional
+        Covariance of the shell means [lj length**2]: generalised least
+        squares on the usable shells (NaN rows/columns: unusable shells).
+        Absent: independent shells with ``d_r_sem`` (diagonal).
+    r_spread : array_like, shape (n,), optional
+        Standard deviation of the particle radii in each shell [lj length];
+        the model value of a shell is then ``(m(r - s) + m(r + s)) / 2``
+        (removes the curvature bias of a point evaluation).  Use with ``r`` =
+        mean particle radius per shell.
+    **options
+        Of :func:`fit_joint`: ``min_count``, ``r_min``, ``r_max``,
+        ``kappa2_bounds``, ``grid_step``, ``inflate_errors``,
+        ``cov_eigen_floor``, ``rule`` and the :class:`DecisionRule` fields.
+
+    Returns
+    -------
+    FitResult
+        Never raises for degenerate data: ``response = "undetermined"`` and
+        ``reason`` then say what was wrong.
+    """
+    profile = ProfileInput(r=r, d_r=d_r, d_r_sem=d_r_sem, count=count, cov=cov, r_spread=r_spread)
+    return fit_joint([profile], r_out, r_in, **options)
+
+
+def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max: float,
+            min_count: int, eigen_floor: float) -> tuple[list[Block], list[str], list[str], list[str]]:
+    """Usable, whitened blocks; the covariance kinds, regularisation notes and drop reasons."""
+    blocks, kinds, notes, dropped = [], [], [], []
+    for i, p in enumerate(profiles):
+        shells, why = select_shells(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_min, r_max,
+                                    min_count=min_count, cov=p.cov, r_spread=p.r_spread)
+        if why:
+            dropped.append(f"seed {i}: {why}" if len(profiles) > 1 else why)
+            continue
+        whiten, kind, note = make_whitener(shells.sem, shells.cov, eigen_floor)
+        blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten))
+        kinds.append(kind)
+        if note:
+            notes.append(f"seed {i}: {note}" if len(profiles) > 1 else note)
+    return blocks, kinds, notes, dropped
+
+
+def fit_joint(
+    profiles: Sequence[ProfileInput],
+    r_out: float,
+    r_in: float,
+    *,
+    shared_amplitude: bool = False,
+    min_count: int = DEFAULT_MIN_COUNT,
+    r_min: float | None = None,
+    r_max: float | None = None,
+    kappa2_bounds: tuple[float, float] | None = None,
+    grid_step: float = DEFAULT_GRID_STEP,
+    inflate_errors: bool = True,
+    cov_eigen_floor: float = COV_EIGEN_FLOOR,
+    rule: DecisionRule | None = None,
+    **rule_fields: float,
+) -> FitResult:
+    """Fit all seeds of one parameter point at once: one kappa2, each seed its own errors.
+
+    Parameters
+    ----------
+    profiles : sequence of ProfileInput
+        One profile per seed (shell grids may differ).  Seeds without
+        :data:`~kappamap.fit.selection.MIN_SHELLS` usable shells are left out
+        and named in ``notes``.
+    r_out, r_in : float
+        Wall radius and physical radius of the inflated sphere [lj length].
+    shared_amplitude : bool
+        One amplitude for all seeds (True) or one per seed (False, default;
+        see ``docs/fit.md`` for the measurement behind the default).
+    min_count, r_min, r_max
+        Shell selection (see :mod:`kappamap.fit.selection`); r in lj length,
+        ``r_min`` defaults to ``r_in`` (0 if NaN), ``r_max`` to ``r_out``.
+    kappa2_bounds : (float, float), optional
+        Search range of the signed kappa2 [lj length**-2] (default from the shell spacing).
+    grid_step : float
+        Grid step in signed kappa times r_out [dimensionless].
+    inflate_errors : bool
+        Scale errors by ``sqrt(chi2_red_screened)`` when it exceeds 1.
+    cov_eigen_floor : float
+        Covariance regularisation (see :mod:`kappamap.fit.covariance`).
+    rule : DecisionRule, optional
+        Classification thresholds; single fields may also be passed as keywords.
+
+    Returns
+    -------
+    FitResult
+        Never raises for degenerate data.
+
+    Raises
+    ------
+    TypeError
+        For an unknown option; ValueError for ``kappa2_bounds`` with lo > hi or
+        arrays of unequal lengths.
+    """
+    decision = _rule_of(rule, rule_fields)
+    res = FitResult(r_in=float(r_in), r_out=float(r_out), min_count=int(min_count),
+                    inflate_errors=bool(inflate_errors), n_seeds=len(profiles),
+                    amplitude_model="shared" if shared_amplitude else "per-seed",
+                    decision_rule=decision.as_dict())
+    if kappa2_bounds is not None and not float(kappa2_bounds[0]) <= float(kappa2_bounds[1]):
+        raise ValueError(f"kappa2_bounds must be (lo, hi) with lo <= hi, got {kappa2_bounds}")
+    if not (math.isfinite(r_out) and r_out > 0):
+        res.reason = f"r_out = {r_out} is not a positive finite radius"
+        return res
+    if not profiles:
+        res.reason = "no profiles to fit"
+        return res
+    r_lo = r_min if r_min is not None else (float(r_in) if math.isfinite(r_in) else 0.0)
+    r_hi = r_max if r_max is not None else float(r_out)
+    blocks, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
+                                            cov_eigen_floor)
+    res.covariance = ("full" if kinds and all(k == "full" for k in kinds)
+                      else "mixed" if "full" in kinds else "diagonal")
+    res.cov_regularisation = "; ".join(notes)
+    res.notes = "; ".join(dropped)
+    res.n_shells = int(sum(len(b.x) for b in blocks))
+    if not blocks:
+        res.reason = "; ".join(dropped) if len(profiles) == 1 else (
+            f"no seed has >= {MIN_SHELLS} usable shells: " + "; ".join(dropped))
+        return res
+    problem = Problem(blocks=blocks, r_out=float(r_out), shared_amplitude=bool(shared_amplitude))
+    res.r_used = [float(v) for b in blocks for v in b.x]
+    res.r_min_fit = float(min(b.x[0] for b in blocks))
+    res.r_max_fit = float(max(b.x[-1] for b in blocks))
+    bounds = default_bounds([b.x for b in blocks]) if kappa2_bounds is None else (
+        float(kappa2_bounds[0]), float(kappa2_bounds[1]))
+    res.kappa2_search_min, res.kappa2_search_max = bounds
+    search = search_kappa(problem, bounds, grid_step)
+    scale2 = _fill_fit(res, problem, search, inflate_errors)
+    _fill_interval(res, problem, search, scale2)
+    _fill_d0(res, problem, scale2)
+    _fill_evidence(res, problem, scale2)
+    classify(res, decision)
+    return res
+
+
+def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool) -> float:
+    """Both fits' parameters and goodness; returns the error scale squared."""
+    n, k = problem.n_data, problem.n_amplitudes
+    res.n_params_classical, res.n_params_screened = k, k + 1
+    res.dof_classical, res.dof_screened = n - k, n - k - 1
+    res.chi2_zero = problem.chi2_zero()
+    chi2_c, amps_c = problem.fit(np.array([0.0]))
+    res.chi2_classical = float(chi2_c[0])
+    res.amplitudes_classical = [float(a) for a in amps_c[0]]
+    res.amplitude_classical = float(np.mean(amps_c[0]))
+    k2 = float(signed_kappa2(search.s_best))
+    _, amps = problem.fit(np.array([k2]))
+    res.kappa2, res.kappa = k2, abs(search.s_best)
+    res.amplitudes = [float(a) for a in amps[0]]
+    res.amplitude = float(np.mean(amps[0]))
+    res.branch = ("oscillatory (j1, y1)" if k2 > 0 else "modified (i1, k1)" if k2 < 0
+                  else "classical (kappa2 = 0)")
+    res.chi2_screened = search.chi2_best
+    res.kappa_at_bound = search.at_bound
+    res.chi2_red_classical = res.chi2_classical / res.dof_classical if res.dof_classical > 0 else _NAN
+    res.chi2_red_screened = res.chi2_screened / res.dof_screened if res.dof_screened > 0 else _NAN
+    res.p_screened = float(chdtrc(res.dof_screened, res.chi2_screened)) if res.dof_screened > 0 else _NAN
+    res.p_classical_stated = (float(chdtrc(res.dof_classical, res.chi2_classical))
+                              if res.dof_classical > 0 else _NAN)
+    red = res.chi2_red_screened
+    scale2 = max(1.0, red) if inflate and math.isfinite(red) else 1.0
+    res.error_scale = math.sqrt(scale2)
+    res.p_classical = (float(chdtrc(res.dof_classical, res.chi2_classical / scale2))
+                       if res.dof_classical > 0 else _NAN)
+    return scale2
+
+
+def _fill_interval(res: FitResult, problem: Problem, search: Search, scale2: float) -> None:
+    s_l, s_r, at_bound = kappa_interval(problem, search, scale2)
+    res.kappa_interval_at_bound = at_bound
+    res.kappa2_lo, res.kappa2_hi = float(signed_kappa2(s_l)), float(signed_kappa2(s_r))
+    res.kappa2_err = max(res.kappa2_hi - res.kappa2, res.kappa2 - res.kappa2_lo)
+    if s_l <= 0 <= s_r:
+        res.kappa_lo, res.kappa_hi = 0.0, max(abs(s_l), abs(s_r))
+    else:
+        res.kappa_lo, res.kappa_hi = min(abs(s_l), abs(s_r)), max(abs(s_l), abs(s_r))
+    res.kappa_err = max(res.kappa_hi - res.kappa, res.kappa - res.kappa_lo)
+
+
+def _fill_d0(res: FitResult, problem: Problem, scale2: float) -> None:
+    """d0 of the mean amplitude, both models, with linearised errors."""
+    r_in, R = res.r_in, problem.r_out
+    if not (math.isfinite(r_in) and r_in > 0):
+        return
+    bc_in = float(screened_basis(r_in, 0.0, R))
+    res.d0_classical = res.amplitude_classical * bc_in
+    scale_c = max(1.0, res.chi2_red_classical) if res.inflate_errors and math.isfinite(
+        res.chi2_red_classical) else 1.0
+    res.d0_classical_err = _d0_error(problem, 0.0, np.array(res.amplitudes_classical), r_in,
+                                     scale_c, vary_kappa=False)
+    res.d0 = res.amplitude * float(screened_basis(r_in, res.kappa2, R))
+    res.d0_err = _d0_error(problem, res.kappa2, np.array(res.amplitudes), r_in, scale2,
+                           vary_kappa=True)
+
+
+def _d0_error(problem: Problem, k2: float, amps: NDArray[np.float64], r_in: float, scale2: float,
+              vary_kappa: bool) -> float:
+    """Linearised error of ``mean(amplitudes) * b(r_in; k2)`` from the Fisher matrix.
+
+    Parameters are the amplitudes (one, or one per block) and, if
+    ``vary_kappa``, kappa2; the Jacobian is taken in whitened units.
+    """
+    R = problem.r_out
+    h = 1e-6 * max(1.0, abs(k2)) if k2 != 0 else 1e-8
+    nb, shared = len(problem.blocks), problem.shared_amplitude
+    n_amp = 1 if shared else nb
+    cols = []
+    for j in range(n_amp):
+        col = [blk.basis(k2, R) if (shared or i == j) else np.zeros(len(blk.x))
+               for i, blk in enumerate(problem.blocks)]
+        cols.append(np.concatenate(col))
+    if vary_kappa:
+        cols.append(np.concatenate([a * (blk.basis(k2 + h, R) - blk.basis(k2 - h, R)) / (2 * h)
+                                    for a, blk in zip(amps, problem.blocks)]))
+    J = np.column_stack(cols)
+    b_in = float(screened_basis(r_in, k2, R))
+    g = [b_in / n_amp] * n_amp
+    if vary_kappa:
+        db_in = float((screened_basis(r_in, k2 + h, R) - screened_basis(r_in, k2 - h, R)) / (2 * h))
+        g.append(float(np.mean(amps)) * db_in)
+    try:
+        cov = np.linalg.inv(J.T @ J) * scale2
+    except np.linalg.LinAlgError:
+        return _NAN
+    gv = np.asarray(g)
+    v = float(gv @ cov @ gv)
+    return math.sqrt(v) if v >= 0 and math.isfinite(v) else _NAN
+
+
+def _fill_evidence(res: FitResult, problem: Problem, scale2: float) -> None:
+    n_log = math.log(problem.n_data)
+    res.bic_classical = res.chi2_classical / scale2 + res.n_params_classical * n_log
+    res.bic_screened = res.chi2_screened / scale2 + res.n_params_screened * n_log
+    res.delta_bic = res.bic_classical - res.bic_screened
+    res.likelihood_ratio = (res.chi2_classical - res.chi2_screened) / scale2
+    res.snr = math.sqrt(max(res.chi2_zero - res.chi2_screened, 0.0) / scale2)
+
+
+def profile_input(ds: xr.Dataset | Mapping[str, Any], *, radius: str = "r_mean",
+                  use_cov: bool = True) -> tuple[ProfileInput, str]:
+    """A :class:`ProfileInput` from a profile dataset or a result record's ``profile`` block.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset or mapping
+        With ``r``, ``d_r``, ``d_r_sem`` and optionally ``count``, ``r_mean``,
+        ``r_std``, ``d_r_cov`` (shape (n, n) [lj length**2]).
+    radius : str
+        ``"r_mean"`` (mean particle radius per shell, with ``r_std`` as the
+        spread; the shell centre where it is NaN) or ``"r"`` (shell centres).
+    use_cov : bool
+        Use ``d_r_cov`` when present.
+
+    Returns
+    -------
+    (ProfileInput, str)
+        The input and a note (non-empty when a profile has no covariance and
+        the diagonal ``d_r_sem`` is used).
+    """
+    def arr(name: str) -> NDArray[np.float64] | None:
+        if name not in ds:
+            return None
+        v = ds[name]
+        return np.asarray(v.to_numpy() if hasattr(v, "to_numpy") else v, dtype=float)
+
+    rc = arr("r")
+    assert rc is not None, "profile has no 'r'"
+    if radius not in ("r", "r_mean"):
+        raise ValueError(f"radius must be 'r_mean' or 'r', got {radius!r}")
+    rm, rs = arr("r_mean"), arr("r_std")
+    rr, spread = rc, None
+    if radius == "r_mean" and rm is not None:
+        rr = np.where(np.isfinite(rm), rm, rc)
+        if rs is not None:
+            spread = np.where(np.isfinite(rm), rs, 0.0)
+    cov = arr("d_r_cov") if use_cov else None
+    note = "" if cov is not None or not use_cov else (
+        "no d_r_cov in the profile: independent-shell errors d_r_sem used (diagonal)")
+    return ProfileInput(r=rr, d_r=arr("d_r"), d_r_sem=arr("d_r_sem"), count=arr("count"),
+                        cov=cov, r_spread=spread), note
+
+
+def fit_dataset(ds: xr.Dataset, *, radius: str = "r_mean", use_cov: bool = True,
+                **options: Any) -> FitResult:
+    """Fit a profile dataset from :func:`kappamap.profile.profile_dataset`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        With variables ``d_r``, ``d_r_sem``, ``count`` on coordinate ``r``,
+        optionally ``r_mean``, ``r_std`` and ``d_r_cov`` (dims ``("r", "r_")``,
+        lj length**2), and attributes ``r_out``, ``r_in``.
+    radius : str
+        ``"r_mean"`` (default; see :func:`profile_input`) or ``"r"``.
+    use_cov : bool
+        Generalised least squares with ``d_r_cov`` when the dataset has it
+        (default).  Without it the diagonal ``d_r_sem`` is used and
+        ``FitResult.notes`` says so.
+    **options
+        Passed to :func:`fit_joint` (``r_spread`` overrides the dataset's ``r_std``).
+
+    Returns
+    -------
+    FitResult
+    """
+    profile, note = profile_input(ds, radius=radius, use_cov=use_cov)
+    if "r_spread" in options:
+        profile.r_spread = options.pop("r_spread")
+    res = fit_joint([profile], float(ds.attrs["r_out"]), float(ds.attrs.get("r_in", math.nan)),
+                    **options)
+    res.notes = "; ".join(filter(None, [note, res.notes]))
+    return res

@@ -1,0 +1,129 @@
+"""Whitening of shell means by their covariance (generalised least squares).
+
+With the covariance ``C`` of the usable shell means and its Cholesky factor
+``C = L L^T``, the generalised least-squares chi2 of a model ``m`` is
+``|L^{-1} (y - m)|^2``: every vector (data and basis) is whitened once by
+``L^{-1}`` and the fit is then ordinary least squares.  Without a covariance
+``L = diag(d_r_sem)`` (independent shells).
+
+Regularisation (explicit, recorded)
+-----------------------------------
+A covariance estimated from data can be singular or slightly indefinite.  We
+regularise the *correlation* matrix ``rho = D^{-1/2} C D^{-1/2}`` (``D`` its
+diagonal), so the rule does not depend on units or on the steep fall of the
+errors with r: its eigenvalues are raised to at least
+``cov_eigen_floor * (largest eigenvalue)`` (default
+:data:`COV_EIGEN_FLOOR` = 1e-3, condition number <= 1e3), the matrix is
+rebuilt and rescaled to unit diagonal, and ``C`` is rebuilt with the
+original variances.  The per-shell standard errors are therefore never
+changed; only nearly degenerate combinations of shells lose weight.
+Non-finite off-diagonal entries between usable shells are set to 0.  Every
+such step is written into the returned note, which the fit records in
+``FitResult.cov_regularisation``.  If the Cholesky factorisation still fails
+the fit falls back to the diagonal and says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import cholesky, solve_triangular
+
+__all__ = ["Whitener", "regularise_covariance", "make_whitener", "COV_EIGEN_FLOOR"]
+
+#: smallest eigenvalue of the shell correlation matrix, relative to its largest.
+COV_EIGEN_FLOOR = 1e-3
+
+
+@dataclass
+class Whitener:
+    """Maps vectors over the usable shells to whitened ones.
+
+    Attributes
+    ----------
+    sem : ndarray, shape (n,)
+        Standard errors [lj length] (diagonal case).
+    chol : ndarray, shape (n, n), or None
+        Lower Cholesky factor of the covariance [lj length] (full case).
+    """
+
+    sem: NDArray[np.float64]
+    chol: NDArray[np.float64] | None = None
+
+    def __call__(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Whiten ``v`` of shape (..., n) [lj length] -> (..., n) [dimensionless]."""
+        if self.chol is None:
+            return v / self.sem
+        flat = np.reshape(v, (-1, v.shape[-1]))
+        out = solve_triangular(self.chol, flat.T, lower=True, check_finite=False).T
+        return np.reshape(out, v.shape)
+
+
+def regularise_covariance(cov: NDArray[np.float64],
+                          eigen_floor: float = COV_EIGEN_FLOOR) -> tuple[NDArray[np.float64], str]:
+    """Symmetric, positive definite version of ``cov`` and a note of what was changed.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (n, n)
+        Covariance of the usable shell means [lj length**2]; finite positive diagonal.
+    eigen_floor : float
+        Smallest correlation eigenvalue relative to the largest (dimensionless, > 0).
+
+    Returns
+    -------
+    (ndarray, str)
+        The regularised covariance, shape (n, n) [lj length**2], with the
+        original diagonal, and the note (empty when nothing was changed).
+    """
+    notes = []
+    c = np.array(cov, dtype=float)
+    bad = ~np.isfinite(c)
+    if bad.any():
+        c[bad] = 0.0
+        notes.append(f"{int(bad.sum()) // 2 or int(bad.sum())} non-finite covariances set to 0")
+    c = 0.5 * (c + c.T)
+    sd = np.sqrt(np.diag(c))
+    rho = c / np.outer(sd, sd)
+    w, v = np.linalg.eigh(rho)
+    floor = eigen_floor * float(w[-1])
+    raised = int(np.count_nonzero(w < floor))
+    if raised:
+        w = np.maximum(w, floor)
+        rho = (v * w) @ v.T
+        d = np.sqrt(np.diag(rho))
+        rho = rho / np.outer(d, d)
+        notes.append(f"correlation eigenvalues floored at {eigen_floor:g} x largest "
+                     f"({raised} of {len(w)} raised)")
+    return rho * np.outer(sd, sd), "; ".join(notes)
+
+
+def make_whitener(sem: NDArray[np.float64], cov: NDArray[np.float64] | None,
+                  eigen_floor: float = COV_EIGEN_FLOOR) -> tuple[Whitener, str, str]:
+    """Whitener for the usable shells.
+
+    Parameters
+    ----------
+    sem : ndarray, shape (n,)
+        Standard errors [lj length] (used when ``cov`` is None or unusable).
+    cov : ndarray, shape (n, n), or None
+        Covariance [lj length**2].
+    eigen_floor : float
+        See :func:`regularise_covariance`.
+
+    Returns
+    -------
+    (Whitener, str, str)
+        The whitener, ``"full"`` or ``"diagonal"``, and the regularisation note.
+    """
+    if cov is None:
+        return Whitener(sem=sem), "diagonal", ""
+    reg, note = regularise_covariance(cov, eigen_floor)
+    try:
+        chol = cholesky(reg, lower=True, check_finite=True)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        return (Whitener(sem=np.sqrt(np.diag(reg))), "diagonal",
+                "; ".join(filter(None, [note, f"Cholesky failed ({err}): diagonal used"])))
+    return Whitener(sem=np.sqrt(np.diag(reg)), chol=chol), "full", note

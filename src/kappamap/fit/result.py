@@ -1,0 +1,113 @@
+"""The record of one fit: :class:`FitResult`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kappamap.fit.selection import DEFAULT_MIN_COUNT
+
+__all__ = ["FitResult"]
+
+_NAN = math.nan
+
+
+@dataclass
+class FitResult:
+    """Result of :func:`kappamap.fit.fit_profile` or :func:`kappamap.fit.fit_joint`.
+
+    Lengths in lj length.  ``kappa2`` [lj length**-2] is signed (< 0: modified
+    Bessel branch, "decays faster than classical"); ``kappa = sqrt|kappa2|``
+    [lj length**-1]; ``kappa_lo, kappa_hi`` [lj length**-1] bound the
+    profile-likelihood interval (``kappa_lo = 0`` when the ``kappa2`` interval
+    contains 0, so the interval is asymmetric near kappa = 0); amplitudes are
+    dimensionless; ``d0`` values [lj length] are the model at the physical
+    ``r_in``; chi2, BIC, p-values, ``snr``, ``error_scale``,
+    ``likelihood_ratio`` are dimensionless.
+
+    ``covariance`` says which errors were used: ``"full"`` (generalised least
+    squares with the shell covariance) or ``"diagonal"`` (``d_r_sem`` only);
+    ``cov_regularisation`` says what was done to the covariance to make it
+    invertible (empty: nothing).  ``n_seeds`` is 1 for a single run;
+    ``amplitude_model`` is ``"per-seed"`` or ``"shared"`` for a joint fit.
+    ``reason`` says why a result is undetermined (empty otherwise); ``notes``
+    states any fallback taken (seeds left out, diagonal errors for a profile
+    without a covariance).
+    """
+
+    response: str = "undetermined"
+    reason: str = ""
+    notes: str = ""
+    kappa2: float = _NAN
+    kappa2_err: float = _NAN
+    kappa2_lo: float = _NAN
+    kappa2_hi: float = _NAN
+    kappa: float = _NAN
+    kappa_err: float = _NAN
+    kappa_lo: float = _NAN
+    kappa_hi: float = _NAN
+    kappa_interval_at_bound: bool = False
+    kappa_at_bound: bool = False
+    branch: str = ""
+    amplitude: float = _NAN
+    amplitude_classical: float = _NAN
+    amplitudes: list[float] = field(default_factory=list)
+    amplitudes_classical: list[float] = field(default_factory=list)
+    d0: float = _NAN
+    d0_err: float = _NAN
+    d0_classical: float = _NAN
+    d0_classical_err: float = _NAN
+    chi2_zero: float = _NAN
+    chi2_classical: float = _NAN
+    chi2_screened: float = _NAN
+    dof_classical: int = 0
+    dof_screened: int = 0
+    n_params_classical: int = 1
+    n_params_screened: int = 2
+    chi2_red_classical: float = _NAN
+    chi2_red_screened: float = _NAN
+    p_classical: float = _NAN
+    p_classical_stated: float = _NAN
+    p_screened: float = _NAN
+    error_scale: float = _NAN
+    snr: float = _NAN
+    likelihood_ratio: float = _NAN
+    bic_classical: float = _NAN
+    bic_screened: float = _NAN
+    delta_bic: float = _NAN
+    n_shells: int = 0
+    n_seeds: int = 1
+    amplitude_model: str = "per-seed"
+    covariance: str = "diagonal"
+    cov_regularisation: str = ""
+    r_min_fit: float = _NAN
+    r_max_fit: float = _NAN
+    r_in: float = _NAN
+    r_out: float = _NAN
+    kappa2_search_min: float = _NAN
+    kappa2_search_max: float = _NAN
+    min_count: int = DEFAULT_MIN_COUNT
+    inflate_errors: bool = True
+    decision_rule: dict[str, float] = field(default_factory=dict)
+    r_used: list[float] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python dict (floats, ints, bools, str, list, dict); NaN kept as float NaN."""
+        out: dict[str, Any] = {}
+        for k, v in asdict(self).items():
+            if isinstance(v, (bool, np.bool_)):
+                out[k] = bool(v)
+            elif isinstance(v, (int, np.integer)):
+                out[k] = int(v)
+            elif isinstance(v, (float, np.floating)):
+                out[k] = float(v)
+            elif isinstance(v, list):
+                out[k] = [float(x) for x in v]
+            elif isinstance(v, dict):
+                out[k] = {str(a): float(b) for a, b in v.items()}
+            else:
+                out[k] = v
+        return out

@@ -1,0 +1,238 @@
+"""The profile chi2 in the signed kappa2, its minimum and its interval.
+
+One or several profiles ("blocks", one per seed) share ``kappa2``; each has
+its own usable shells, whitening and radial spread.  The amplitudes are
+linear and are profiled out analytically, either one per block
+(``shared_amplitude=False``) or one for all blocks.  A single run is the
+one-block case, so per-run and ensemble fits share this code.
+
+Search
+------
+The profile chi2 has several local minima once ``kappa r_out > pi``, so it is
+first evaluated on a grid uniform in the signed ``kappa = sign(kappa2)
+sqrt|kappa2|`` with step ``grid_step / r_out`` (default 0.1 rad of phase
+across the system), then refined with ``scipy.optimize.minimize_scalar``
+between the neighbours of the best grid point.  ``kappa2 = 0`` (the classical
+model) is on the grid, so ``chi2_screened <= chi2_classical``.  The default
+search range is ``|kappa| <= pi / (2 h)`` with ``h`` the median shell spacing
+(:data:`DEFAULT_KAPPA_MAX_FACTOR` = 0.5 of the Nyquist limit): a wavelength
+shorter than four shells is not a resolved screening profile.
+
+Interval
+--------
+``kappa2_lo, kappa2_hi`` bound the region where the profile chi2 is below
+``chi2_min + scale2`` (the profile-likelihood Delta chi2 = 1 interval, in
+units of the possibly inflated errors), on the hull of all grid points inside
+it, so a second minimum that is almost as good widens the interval.  Mapped
+to ``kappa = sqrt|kappa2|``; when the ``kappa2`` interval contains 0,
+``kappa_lo = 0`` (asymmetric near kappa = 0).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize
+
+from kappamap.fit.covariance import Whitener
+from kappamap.models import screened_basis
+
+__all__ = ["Block", "Problem", "Search", "search_kappa", "kappa_interval", "default_bounds",
+           "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
+
+#: default search bound |kappa| <= factor * pi / (median shell spacing).
+DEFAULT_KAPPA_MAX_FACTOR = 0.5
+#: default grid step of the kappa search, in units of 1 / r_out (radians of phase).
+DEFAULT_GRID_STEP = 0.1
+
+
+@dataclass
+class Block:
+    """One profile's usable shells, whitened.
+
+    ``x`` [lj length] shape (n,); ``spread`` [lj length] shape (n,); ``y`` the
+    whitened shell means (dimensionless) shape (n,); ``whiten`` the whitener.
+    """
+
+    x: NDArray[np.float64]
+    spread: NDArray[np.float64]
+    y: NDArray[np.float64]
+    whiten: Whitener
+
+    @property
+    def quadrature(self) -> NDArray[np.float64]:
+        """Radii at which the model is evaluated: (x - s, x + s) with a spread, else x."""
+        if np.any(self.spread > 0):
+            return np.concatenate([self.x - self.spread, self.x + self.spread])
+        return self.x
+
+    def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
+        """Whitened basis, shape (m, n) for ``kappa2`` of shape (m,) (or (n,) for a scalar).
+
+        With a spread the shell value is ``(b(x - s) + b(x + s)) / 2``, which has
+        the shell's first two moments of r (removes the curvature bias
+        ``b'' s**2 / 2`` of a point evaluation).
+        """
+        k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
+        q = self.quadrature
+        with np.errstate(all="ignore"):
+            raw = screened_basis(q[None, :], k2[:, None], r_out)
+        n = len(self.x)
+        if len(q) == 2 * n:
+            raw = 0.5 * (raw[:, :n] + raw[:, n:])
+        out = self.whiten(raw)
+        return out[0] if np.ndim(kappa2) == 0 else out
+
+
+@dataclass
+class Problem:
+    """Blocks sharing kappa2, wall radius ``r_out`` [lj length], and the amplitude model."""
+
+    blocks: list[Block]
+    r_out: float
+    shared_amplitude: bool = False
+
+    @property
+    def n_data(self) -> int:
+        return int(sum(len(b.x) for b in self.blocks))
+
+    @property
+    def n_amplitudes(self) -> int:
+        return 1 if self.shared_amplitude else len(self.blocks)
+
+    def chi2_zero(self) -> float:
+        return float(sum(float(b.y @ b.y) for b in self.blocks))
+
+    def fit(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Profile chi2 and best amplitudes at each ``kappa2``.
+
+        Returns
+        -------
+        (ndarray, ndarray)
+            chi2 of shape (m,) (inf where not finite) and amplitudes of shape
+            (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
+        """
+        k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
+        sby = np.empty((len(k2), len(self.blocks)))
+        sbb = np.empty_like(sby)
+        for j, blk in enumerate(self.blocks):
+            B = blk.basis(k2, self.r_out)
+            sby[:, j] = B @ blk.y
+            sbb[:, j] = np.einsum("ij,ij->i", B, B)
+        chi2 = np.full(len(k2), self.chi2_zero())
+        with np.errstate(all="ignore"):
+            if self.shared_amplitude:
+                ty, tb = sby.sum(axis=1), sbb.sum(axis=1)
+                ok = tb > 0
+                amp = np.where(ok, ty / np.where(ok, tb, 1.0), 0.0)
+                chi2 -= np.where(ok, ty * amp, 0.0)
+                amps = np.repeat(amp[:, None], len(self.blocks), axis=1)
+            else:
+                ok = sbb > 0
+                amps = np.where(ok, sby / np.where(ok, sbb, 1.0), 0.0)
+                chi2 -= np.sum(np.where(ok, sby * amps, 0.0), axis=1)
+        return np.where(np.isfinite(chi2), chi2, np.inf), amps
+
+    def chi2_at(self, kappa2: float) -> float:
+        return float(self.fit(np.array([kappa2]))[0][0])
+
+
+def signed_kappa2(s: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
+    """kappa2 from the signed kappa ``s``: ``s |s|``."""
+    return s * np.abs(s)
+
+
+def default_bounds(radii: list[NDArray[np.float64]]) -> tuple[float, float]:
+    """Default search range of the signed kappa2 [lj length**-2] from the shell spacing."""
+    spacings = np.concatenate([np.diff(x) for x in radii if len(x) > 1] or [np.array([1.0])])
+    h = float(np.median(spacings))
+    kmax = DEFAULT_KAPPA_MAX_FACTOR * math.pi / (h if h > 0 else 1.0)
+    return -kmax**2, kmax**2
+
+
+@dataclass
+class Search:
+    """Outcome of :func:`search_kappa`: the grid (signed kappa), its chi2, the best point."""
+
+    grid: NDArray[np.float64]
+    chi2_grid: NDArray[np.float64]
+    s_best: float
+    chi2_best: float
+    chi2_classical: float
+    step: float
+    at_bound: bool
+
+
+def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float) -> Search:
+    """Global grid search in signed kappa, then a bounded refinement.
+
+    Parameters
+    ----------
+    problem : Problem
+    bounds : (float, float)
+        Search range of the signed kappa2 [lj length**-2], lo <= hi.
+    grid_step : float
+        Grid step in signed kappa times r_out [dimensionless].
+    """
+    lo2, hi2 = bounds
+    s_lo = -math.sqrt(-lo2) if lo2 < 0 else math.sqrt(lo2)
+    s_hi = math.sqrt(hi2) if hi2 > 0 else -math.sqrt(-hi2)
+    ds = grid_step / problem.r_out
+    grid = np.linspace(s_lo, s_hi, max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1))
+    if s_lo < 0 < s_hi:
+        grid = np.union1d(grid, [0.0])
+    chi2_grid, _ = problem.fit(signed_kappa2(grid))
+    chi2_c = problem.chi2_at(0.0)
+    i = int(np.argmin(chi2_grid))
+    s_best, chi2_best = float(grid[i]), float(chi2_grid[i])
+    a_lo, a_hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    if a_hi > a_lo:
+        opt = optimize.minimize_scalar(lambda s: problem.chi2_at(float(signed_kappa2(s))),
+                                       bounds=(a_lo, a_hi), method="bounded",
+                                       options={"xatol": ds * 1e-7})
+        if opt.fun < chi2_best:
+            s_best, chi2_best = float(opt.x), float(opt.fun)
+    if chi2_c <= chi2_best and s_lo <= 0 <= s_hi:
+        s_best, chi2_best = 0.0, chi2_c  # kappa2 = 0 is in the family
+    at_bound = bool(s_best <= grid[0] + 1e-3 * ds or s_best >= grid[-1] - 1e-3 * ds)
+    return Search(grid=grid, chi2_grid=chi2_grid, s_best=s_best, chi2_best=min(chi2_best, chi2_c),
+                  chi2_classical=chi2_c, step=ds, at_bound=at_bound)
+
+
+def kappa_interval(problem: Problem, search: Search, delta_chi2: float
+                   ) -> tuple[float, float, bool]:
+    """Signed-kappa bounds of ``chi2 <= chi2_best + delta_chi2`` and whether a bound was hit.
+
+    Returns
+    -------
+    (float, float, bool)
+        ``s_lo, s_hi`` [lj length**-1, signed] and True if the interval reaches the search range.
+    """
+    grid, s_best = search.grid, search.s_best
+    thr = search.chi2_best + delta_chi2
+    inside = np.nonzero(search.chi2_grid <= thr)[0]
+    left_in = min(s_best, float(grid[inside[0]])) if len(inside) else s_best
+    right_in = max(s_best, float(grid[inside[-1]])) if len(inside) else s_best
+    f: Callable[[float], float] = lambda s: problem.chi2_at(float(signed_kappa2(s))) - thr  # noqa: E731
+
+    def crossing(s_out: float, s_in: float) -> float:
+        try:
+            return float(optimize.brentq(f, s_out, s_in, xtol=search.step * 1e-6))
+        except (ValueError, RuntimeError):
+            return s_in
+
+    at_bound = False
+    below, above = grid[grid < left_in], grid[grid > right_in]
+    if len(below):
+        s_l = crossing(float(below[-1]), left_in)
+    else:
+        s_l, at_bound = left_in, True
+    if len(above):
+        s_r = crossing(float(above[0]), right_in)
+    else:
+        s_r, at_bound = right_in, True
+    return s_l, s_r, at_bound
