@@ -108,7 +108,7 @@ def test_tiny_sweep_phase_map(tiny_sweep):
             assert ds[name].attrs.get("units") and ds[name].attrs.get("long_name"), name
         for name in ds.coords:
             assert ds[name].attrs.get("units"), name
-        assert ds.response.attrs["flag_meanings"] == "quasi-elastic anomalous undetermined"
+        assert ds.response.attrs["flag_meanings"] == "quasi-elastic anomalous undetermined fast-decay"
         assert ds.attrs["lammps_version"].startswith("22 Jul 2025")
         assert json.loads(ds.attrs["config"])["sweep"]["n_atoms"] == [500]
         assert np.isfinite(ds.pressure.values).all() and (ds.pressure.values > 0).all()
@@ -126,7 +126,7 @@ def test_tiny_sweep_phase_map(tiny_sweep):
     with xr.open_dataset(tiny_sweep / "results" / "phase_map_summary.nc") as summary:
         assert (summary.n_seeds.values == 2).all()
         assert "ensemble_d_r" in summary and summary.attrs["ensemble_sem_method"] == "pooled"
-        assert set(np.unique(summary.response.values)) <= {0, 1, 2}
+        assert set(np.unique(summary.response.values)) <= {0, 1, 2, 3}
     page = (tiny_sweep / "results" / "report.html").read_text()
     assert len(page) > 10_000
     # the gallery links every run's figure by a path that resolves from the page, labelled with units

@@ -13,7 +13,7 @@ from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
 from .profile import profile_dataset, write_profile
 
-PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
+PROFILE_VARIABLES = ("r", "r_mean", "r_std", "d_r", "d_r_sem", "count", "d_r_cov")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
 
 

@@ -17,14 +17,19 @@ import pandas as pd
 import xarray as xr
 
 from . import __version__
-from .fit import fit_profile
+from .fit import RESPONSES, fit_joint, profile_input
+from .fit.classify import DecisionRule
 
 DIMS = ("n_atoms", "k_n", "phi", "drag_ratio", "inflation", "seed")
 """Dimensions of the phase map (sweep coordinates)."""
 ENSEMBLE_DIMS = DIMS[:-1]
 
-RESPONSE_CODES = {"quasi-elastic": 0, "anomalous": 1, "undetermined": 2}
-"""Integer codes of the ``response`` variable (CF flag_values / flag_meanings)."""
+RESPONSE_CODES = {name: code for code, name in enumerate(RESPONSES)}
+"""Integer codes of the ``response`` variable (CF flag_values / flag_meanings):
+0 quasi-elastic, 1 anomalous (screened, kappa2 > 0), 2 undetermined, 3 fast-decay
+(kappa2 < 0: decays faster than classical; not screening, not anomalous)."""
+COVARIANCE_CODES = {"diagonal": 0, "full": 1, "mixed": 2}
+"""Integer codes of ``fit_covariance``: the errors a fit used (see :class:`kappamap.fit.FitResult`)."""
 FILL_INT = -1
 
 COORD_ATTRS: dict[str, tuple[str, str]] = {
@@ -39,7 +44,13 @@ COORD_ATTRS: dict[str, tuple[str, str]] = {
 # name: (path in the result record, units, long_name)
 VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
     "kappa": (("fit", "kappa"), "1 / lj length", "screening inverse length sqrt(|kappa2|)"),
-    "kappa_err": (("fit", "kappa_err"), "1 / lj length", "standard error of kappa"),
+    "kappa_err": (("fit", "kappa_err"), "1 / lj length",
+                  "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
+    "kappa_lo": (("fit", "kappa_lo"), "1 / lj length", "lower end of the profile-likelihood interval of kappa"),
+    "kappa_hi": (("fit", "kappa_hi"), "1 / lj length", "upper end of the profile-likelihood interval of kappa"),
+    "likelihood_ratio": (("fit", "likelihood_ratio"), "dimensionless",
+                         "(chi2_classical - chi2_screened) / error_scale^2"),
+    "error_scale": (("fit", "error_scale"), "dimensionless", "factor the stated errors were scaled up by"),
     "kappa2": (("fit", "kappa2"), "1 / lj length^2", "signed kappa squared (negative: modified Bessel branch)"),
     "delta_bic": (("fit", "delta_bic"), "dimensionless", "BIC(classical) - BIC(screened)"),
     "d0": (("fit", "d0"), "lj length", "screened fit at the physical inner radius"),
@@ -87,7 +98,9 @@ FLAGS = {
 }
 
 
-FIT_OPTION_KEYS = ("min_count", "r_min", "r_max")
+FIT_OPTION_KEYS = ("min_count", "r_min", "r_max", "inflate_errors", "cov_eigen_floor",
+                   *DecisionRule().as_dict())
+"""Keys of a config's ``analysis`` section that are fit options (decision thresholds included)."""
 
 
 def fit_options(analysis: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -128,6 +141,7 @@ def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
         row[name] = FILL_INT if value is None else int(bool(value))
     response = _get(record, ("fit", "response"))
     row["response"] = RESPONSE_CODES.get(response, RESPONSE_CODES["undetermined"])
+    row["fit_covariance"] = COVARIANCE_CODES.get(_get(record, ("fit", "covariance")), COVARIANCE_CODES["diagonal"])
     row["lammps_version"] = record.get("lammps_version", "unknown")
     row["run_dir"] = str(record.get("run_dir", ""))
     return row
@@ -186,6 +200,8 @@ def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, A
     for name in FLAGS:
         ds[name] = _flag_variable(ds[name].where(ds[name] >= 0), ["false", "true"], f"run {name}")
     ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response")
+    ds["fit_covariance"] = _flag_variable(ds["fit_covariance"], list(COVARIANCE_CODES),
+                                          "shell errors the fit used (diagonal: d_r_sem only)")
     ds["run_dir"] = ds["run_dir"].fillna("").astype(str)
     ds["run_dir"].attrs.update(long_name="directory of the run's files, as read (empty: no run)")
     _annotate(ds)
@@ -248,17 +264,120 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
             "n_seeds": n_seeds, "sem_method": method}
 
 
+ENSEMBLE_SHARED_AMPLITUDE = False
+"""Default amplitude model of the joint ensemble fit: one amplitude per seed (see docs/fit.md)."""
+
+ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
+    "kappa": ("1 / lj length", "kappa of the joint fit of all seeds"),
+    "kappa_lo": ("1 / lj length", "lower end of the profile-likelihood interval of the joint kappa"),
+    "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of the joint kappa"),
+    "kappa_err": ("1 / lj length", "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
+    "kappa2": ("1 / lj length^2", "signed kappa squared of the joint fit (negative: modified Bessel branch)"),
+    "delta_bic": ("dimensionless", "BIC(classical) - BIC(screened) of the joint fit"),
+    "likelihood_ratio": ("dimensionless", "(chi2_classical - chi2_screened) / error_scale^2 of the joint fit"),
+    "error_scale": ("dimensionless", "factor the stated errors of the joint fit were scaled up by"),
+    "chi2_red_screened": ("dimensionless", "chi2 per degree of freedom of the joint screened fit"),
+    "d0": ("lj length", "joint screened fit at the physical inner radius (seed-mean amplitude)"),
+    "amplitude": ("dimensionless", "seed mean of the screened amplitudes of the joint fit"),
+    "amplitude_classical": ("dimensionless", "seed mean of the classical amplitudes"),
+    "n_shells": ("dimensionless", "shells used by the joint fit, summed over seeds"),
+    "n_seeds_used": ("dimensionless", "seeds with enough usable shells, fitted jointly"),
+}
+"""FitResult fields stored in the summary (unit, long_name)."""
+
+
+def _fraction_name(response: str) -> str:
+    return response.replace("-", "_") + "_fraction"
+
+
+def _covariance_from_run_dir(record: Mapping[str, Any]) -> np.ndarray | None:
+    """``d_r_cov`` of the run's ``profile.nc`` when the record itself lacks it."""
+    path = Path(str(record.get("run_dir", ""))) / "profile.nc"
+    if not record.get("run_dir") or not path.is_file():
+        return None
+    with xr.open_dataset(path) as ds:
+        return ds["d_r_cov"].to_numpy() if "d_r_cov" in ds else None
+
+
+def seed_profiles(members: list[Mapping[str, Any]]) -> tuple[list[Any], list[str]]:
+    """The fit inputs of a point's seeds (their record profiles) and notes on missing covariances."""
+    inputs, notes = [], []
+    for m in members:
+        prof = dict(m["profile"])
+        if "d_r_cov" not in prof:
+            cov = _covariance_from_run_dir(m)
+            if cov is not None:
+                prof["d_r_cov"] = cov
+        fit_input, note = profile_input(prof)
+        inputs.append(fit_input)
+        if note:
+            notes.append(f"seed {_get(m, ('parameters', 'seed'))}: {note}")
+    return inputs, notes
+
+
+def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
+              shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> dict[str, Any]:
+    """Joint fit of all seeds of one parameter point (one kappa2, each seed its own errors).
+
+    Returns
+    -------
+    dict
+        :meth:`kappamap.fit.FitResult.to_dict` of the joint fit; ``notes``
+        also names seeds without a covariance (diagonal errors used) and a
+        spread of ``r_out`` or ``r_in`` between seeds.
+    """
+    inputs, notes = seed_profiles(members)
+    r_out = np.array([float(m["profile"]["r_out"]) for m in members])
+    r_in = np.array([float(m["profile"]["r_in"]) for m in members])
+    for name, values in (("r_out", r_out), ("r_in", r_in)):
+        if np.nanmax(values) - np.nanmin(values) > 1e-9 * np.nanmax(np.abs(values)):
+            notes.append(f"seeds differ in {name} ({np.nanmin(values):.6g} to {np.nanmax(values):.6g} "
+                         f"lj length); the seed mean is used")
+    fit = fit_joint(inputs, float(np.nanmean(r_out)), float(np.nanmean(r_in)),
+                    shared_amplitude=shared_amplitude, **(fit_options or {})).to_dict()
+    fit["notes"] = "; ".join(filter(None, [fit["notes"], *notes]))
+    return fit
+
+
+def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) -> dict[str, Any]:
+    """Seed-averaged profile for the figures (not fitted); NaN when the shell grids differ."""
+    try:
+        return ensemble_profile(profiles, min_seeds_scatter=min_seeds_scatter)
+    except ValueError:
+        n = len(profiles[0]["r"])
+        nan = np.full(n, np.nan)
+        return {"r": np.asarray(profiles[0]["r"], dtype=float), "r_mean": nan, "d_r": nan, "d_r_sem": nan,
+                "count": nan, "n_seeds": len(profiles), "sem_method": "none (shell grids differ)"}
+
+
 def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
-                  min_seeds_scatter: int = 3) -> xr.Dataset:
-    """Ensemble over seeds for every parameter point: averaged profile, its fit, and fractions.
+                  min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> xr.Dataset:
+    """Every parameter point: the joint fit of all its seeds, the class fractions, a display profile.
+
+    Parameters
+    ----------
+    records : list of mapping
+        Result records of the runs.
+    fit_options : mapping, optional
+        Options of :func:`kappamap.fit.fit_joint` (e.g. from :func:`fit_options`).
+    min_seeds_scatter : int
+        Seeds from which the *display* profile's error bars come from the seed
+        scatter (see :func:`ensemble_profile`); the fit does not use them.
+    shared_amplitude : bool
+        Amplitude model of the joint fit.
 
     Returns
     -------
     xarray.Dataset
-        Dimensions :data:`ENSEMBLE_DIMS` (and ``shell`` for the profiles), with
-        ``kappa``, ``kappa_err``, ``kappa2``, ``delta_bic``, ``response`` of the
-        ensemble fit, ``n_seeds``, ``anomalous_fraction``, ``converged_fraction``
-        and the ensemble profile ``ensemble_r``, ``ensemble_d_r``, ``ensemble_d_r_sem``.
+        Dimensions :data:`ENSEMBLE_DIMS` (and ``shell`` for the display
+        profiles): the joint fit's ``kappa``, ``kappa_lo``, ``kappa_hi``,
+        ``kappa_err``, ``kappa2``, ``delta_bic``, ``likelihood_ratio``,
+        ``response`` (class) and the other :data:`ENSEMBLE_FIT_FIELDS`;
+        ``fit_covariance``, ``fit_notes``; ``n_seeds``; the fraction of seeds in
+        each class (``quasi_elastic_fraction``, ``anomalous_fraction``,
+        ``undetermined_fraction``, ``fast_decay_fraction``),
+        ``converged_fraction``; seed means of state variables; and
+        ``ensemble_r``, ``ensemble_d_r``, ``ensemble_d_r_sem``, ``ensemble_count``.
     """
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for record in records:
@@ -266,26 +385,22 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         groups.setdefault(tuple(c[k] for k in ENSEMBLE_DIMS), []).append(record)
     rows, shell_rows = [], []
     for key, members in sorted(groups.items()):
-        profiles = [m["profile"] for m in members]
-        ens = ensemble_profile(profiles, min_seeds_scatter=min_seeds_scatter)
-        first = members[0]
-        radius = np.where(np.isfinite(ens["r_mean"]), ens["r_mean"], ens["r"])
-        fit = fit_profile(radius, ens["d_r"], ens["d_r_sem"], ens["count"],
-                          r_out=first["profile"]["r_out"], r_in=first["profile"]["r_in"],
-                          **(fit_options or {})).to_dict()
+        ens = _display_profile([m["profile"] for m in members], min_seeds_scatter)
+        fit = fit_point(members, fit_options, shared_amplitude=shared_amplitude)
         responses = [_get(m, ("fit", "response")) for m in members]
         row = dict(zip(ENSEMBLE_DIMS, key))
+        row.update({name: fit[name] for name in ENSEMBLE_FIT_FIELDS})
         row.update(
-            kappa=fit["kappa"], kappa_err=fit["kappa_err"], kappa2=fit["kappa2"],
-            delta_bic=fit["delta_bic"], d0=fit["d0"],
             response=RESPONSE_CODES.get(fit["response"], RESPONSE_CODES["undetermined"]),
+            fit_covariance=COVARIANCE_CODES.get(fit["covariance"], COVARIANCE_CODES["diagonal"]),
+            fit_notes="; ".join(filter(None, [fit["reason"], fit["notes"], fit["cov_regularisation"]])),
+            r_out=float(fit["r_out"]),
             n_seeds=len(members),
-            anomalous_fraction=responses.count("anomalous") / len(members),
-            quasi_elastic_fraction=responses.count("quasi-elastic") / len(members),
+            **{_fraction_name(name): responses.count(name) / len(members) for name in RESPONSES},
             converged_fraction=float(np.mean([bool(m.get("converged")) for m in members])),
-            pressure=float(np.mean([m["pack"]["pressure_wall"] for m in members])),
-            contact_number=float(np.mean([m["pack"]["contact_number"] for m in members])),
-            contacts_changed=float(np.mean([m["inflation"]["contacts_changed"] for m in members])),
+            pressure=_seed_mean(members, ("pack", "pressure_wall")),
+            contact_number=_seed_mean(members, ("pack", "contact_number")),
+            contacts_changed=_seed_mean(members, ("inflation", "contacts_changed")),
             contact_damping_ratio_typical=_seed_mean(members, ("derived", "contact_damping_ratio_typical")),
             nonaffine_fraction=_seed_mean(members, ("plasticity", "nonaffine_fraction_median")),
             sem_method=ens["sem_method"],
@@ -300,16 +415,18 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     ds = xr.Dataset.from_dataframe(table)
     shells = xr.Dataset.from_dataframe(pd.DataFrame(shell_rows).set_index([*ENSEMBLE_DIMS, "shell"]))
     ds = xr.merge([ds, shells])
-    ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response of the ensemble profile")
-    attrs = {
-        "kappa": ("1 / lj length", "kappa of the ensemble profile"),
-        "kappa_err": ("1 / lj length", "standard error of the ensemble kappa"),
-        "kappa2": ("1 / lj length^2", "signed kappa squared of the ensemble profile"),
-        "delta_bic": ("dimensionless", "BIC(classical) - BIC(screened) of the ensemble profile"),
-        "d0": ("lj length", "screened ensemble fit at the physical inner radius"),
-        "n_seeds": ("dimensionless", "seeds in the ensemble"),
-        "anomalous_fraction": ("dimensionless", "fraction of seeds classified anomalous"),
-        "quasi_elastic_fraction": ("dimensionless", "fraction of seeds classified quasi-elastic"),
+    ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES),
+                                    "classified response of the joint fit of all seeds")
+    ds["fit_covariance"] = _flag_variable(ds["fit_covariance"], list(COVARIANCE_CODES),
+                                          "shell errors of the joint fit (diagonal: d_r_sem only)")
+    ds["fit_notes"] = ds["fit_notes"].fillna("").astype(str)
+    ds["fit_notes"].attrs.update(long_name="why the joint fit is undetermined, fallbacks taken, regularisation")
+    attrs = {name: ua for name, ua in ENSEMBLE_FIT_FIELDS.items()}
+    attrs.update({_fraction_name(name): ("dimensionless", f"fraction of seeds classified {name}")
+                  for name in RESPONSES})
+    attrs.update({
+        "r_out": ("lj length", "wall radius (seed mean)"),
+        "n_seeds": ("dimensionless", "seeds of the point"),
         "converged_fraction": ("dimensionless", "fraction of seeds whose relaxations converged"),
         "pressure": ("lj pressure", "seed mean of the wall pressure before inflation"),
         "contact_number": ("dimensionless", "seed mean of the contact number (no rattlers)"),
@@ -318,19 +435,21 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                                                            "delta R_eff"),
         "nonaffine_fraction": ("dimensionless", "seed mean of the median non-affine fraction"),
         "ensemble_r": ("lj length", "shell centre"),
-        "ensemble_d_r": ("lj length", "count-weighted seed mean of the radial displacement"),
-        "ensemble_d_r_sem": ("lj length", "standard error of ensemble_d_r"),
+        "ensemble_d_r": ("lj length", "count-weighted seed mean of the radial displacement (display only)"),
+        "ensemble_d_r_sem": ("lj length", "standard error of ensemble_d_r (display only)"),
         "ensemble_count": ("dimensionless", "particles in the shell, summed over seeds"),
-    }
+    })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
-    _annotate(ds)
     ds.attrs.update(
-        title="kappamap seed ensembles: profiles averaged over seeds and their fits",
+        title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
+        ensemble_fit=("joint fit of all seeds: one kappa2, each seed its own shell covariance and "
+                      + ("one shared amplitude" if shared_amplitude else "its own amplitude")),
         ensemble_sem_method=", ".join(methods),
-        ensemble_sem_note=(f"standard error from the seed-to-seed scatter of the shell means with at least "
-                           f"{min_seeds_scatter} seeds, else the pooled within-shell standard error"),
+        ensemble_sem_note=(f"display profile ensemble_d_r: error bars from the seed-to-seed scatter of the shell "
+                           f"means with at least {min_seeds_scatter} seeds, else the pooled within-shell standard "
+                           f"error; the joint fit does not use them"),
     )
     return ds
 

@@ -228,6 +228,7 @@ def fit_joint(
     res.cov_regularisation = "; ".join(notes)
     res.notes = "; ".join(dropped)
     res.n_shells = int(sum(len(b.x) for b in blocks))
+    res.n_seeds_used = len(blocks)
     if not blocks:
         res.reason = "; ".join(dropped) if len(profiles) == 1 else (
             f"no seed has >= {MIN_SHELLS} usable shells: " + "; ".join(dropped))

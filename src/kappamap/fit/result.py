@@ -31,7 +31,8 @@ class FitResult:
     ``covariance`` says which errors were used: ``"full"`` (generalised least
     squares with the shell covariance) or ``"diagonal"`` (``d_r_sem`` only);
     ``cov_regularisation`` says what was done to the covariance to make it
-    invertible (empty: nothing).  ``n_seeds`` is 1 for a single run;
+    invertible (empty: nothing).  ``n_seeds`` is 1 for a single run
+    (``n_seeds_used`` of them had enough usable shells);
     ``amplitude_model`` is ``"per-seed"`` or ``"shared"`` for a joint fit.
     ``reason`` says why a result is undetermined (empty otherwise); ``notes``
     states any fallback taken (seeds left out, diagonal errors for a profile
@@ -80,6 +81,7 @@ class FitResult:
     delta_bic: float = _NAN
     n_shells: int = 0
     n_seeds: int = 1
+    n_seeds_used: int = 0
     amplitude_model: str = "per-seed"
     covariance: str = "diagonal"
     cov_regularisation: str = ""

@@ -1,0 +1,168 @@
+"""Joint fit of all seeds of a point (fit_joint, phasemap.build_summary) on synthetic profiles."""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from kappamap.fit import ProfileInput, fit_joint, fit_profile
+from kappamap.models import d0_from_amplitude, screened_model
+from kappamap.phasemap import RESPONSE_CODES, build_summary
+
+R_OUT = 25.0
+R_IN = 0.65
+EDGES = np.arange(1.0, 25.0 + 1e-9, 1.0)
+R = 0.5 * (EDGES[:-1] + EDGES[1:])
+COUNT = np.full(R.shape, 200)
+
+
+def shell_moments(kappa2, amp):
+    """Exact shell means of amp * b(r; kappa2) for uniform density (weight r^2), and r_mean, r_std."""
+    mean, r_mean, r_std = _unit_moments(float(kappa2))
+    return amp * mean, r_mean, r_std
+
+
+@functools.lru_cache(maxsize=None)
+def _unit_moments(kappa2):
+    u = np.linspace(0.0, 1.0, 2001)
+    rr = EDGES[:-1, None] + u[None, :] * np.diff(EDGES)[:, None]
+    w = rr**2
+    norm = np.trapezoid(w, rr, axis=1)
+    mean = np.trapezoid(screened_model(rr, 1.0, kappa2, R_OUT) * w, rr, axis=1) / norm
+    r_mean = np.trapezoid(rr * w, rr, axis=1) / norm
+    r_std = np.sqrt(np.trapezoid((rr - r_mean[:, None]) ** 2 * w, rr, axis=1) / norm)
+    return mean, r_mean, r_std
+
+
+def correlated_cov(sem, rho=0.3):
+    idx = np.arange(len(sem))
+    return np.outer(sem, sem) * rho ** np.abs(idx[:, None] - idx[None, :])
+
+
+def amp_of(kappa2, d0=0.04):
+    return d0 / d0_from_amplitude(1.0, kappa2, R_IN, R_OUT)
+
+
+def record(seed, d_r, sem, r_mean, r_std, cov=None, response="quasi-elastic", k_n=1000.0):
+    prof = {"r": R.tolist(), "r_mean": r_mean.tolist(), "r_std": r_std.tolist(), "d_r": list(d_r),
+            "d_r_sem": list(sem), "count": COUNT.tolist(), "r_out": R_OUT, "r_in": R_IN, "shell_width": 1.0}
+    if cov is not None:
+        prof["d_r_cov"] = np.asarray(cov).tolist()
+    return {"parameters": {"n_atoms": 4000, "k_n": k_n, "phi": 0.65, "drag_ratio": 0.1, "seed": seed},
+            "inflation": {"inflation_percent": 10.0, "contacts_changed": 5.0},
+            "pack": {"pressure_wall": 1.0, "contact_number": 6.0},
+            "fit": {"response": response}, "converged": True, "profile": prof}
+
+
+def test_noise_free_classical_ensemble_has_no_kappa_bias():
+    """The ensemble goes through the same shell-spread model as a run: kappa2 = 0 on exact data.
+
+    Fitting the seed mean at r_mean without r_std (the path this replaces) is
+    biased (here by -0.003 lj length^-2, and called fast-decay; -0.01 to -0.02
+    on real runs); the test shows that the bias is present in that path and
+    gone in the joint fit.
+    """
+    mean, r_mean, r_std = shell_moments(0.0, amp_of(0.0))
+    sem = 1e-7 * 10.0 / R
+    records = [record(s, mean, sem, r_mean, r_std) for s in (1, 2, 3)]
+    summary = build_summary(records)
+    k2 = float(summary.kappa2.squeeze())
+    old = fit_profile(r_mean, mean, sem, COUNT, R_OUT, R_IN)
+    assert old.kappa2 < -0.002  # the bias of the point evaluation
+    # what is left is the 4th-moment term of the two-point shell quadrature
+    assert abs(k2) < 0.2 * abs(old.kappa2), (k2, old.kappa2)
+
+
+def _joint_draws(kappa2, n, seed, n_seeds=4, amp_spread=0.0, shared=False, use_cov=True, sem_scale=2e-3):
+    rng = np.random.default_rng(seed)
+    sem = sem_scale / R
+    cov = correlated_cov(sem)
+    chol = np.linalg.cholesky(cov)
+    out = []
+    for _ in range(n):
+        profiles = []
+        for _ in range(n_seeds):
+            amp = amp_of(kappa2) * (1.0 + amp_spread * rng.standard_normal())
+            mean, r_mean, r_std = shell_moments(kappa2, amp)
+            y = mean + chol @ rng.standard_normal(R.shape)
+            profiles.append(ProfileInput(r=r_mean, d_r=y, d_r_sem=sem, count=COUNT,
+                                         cov=cov if use_cov else None, r_spread=r_std))
+        out.append(fit_joint(profiles, R_OUT, R_IN, shared_amplitude=shared, inflate_errors=False))
+    return out
+
+
+def test_joint_interval_coverage_and_parameter_count():
+    """4 seeds with correlated noise, kappa = 0.5: [kappa_lo, kappa_hi] covers ~68 %; the
+    screened model has one parameter more than the classical one (per-seed amplitudes)."""
+    fits = _joint_draws(0.25, n=150, seed=1)
+    cover = np.mean([f.kappa_lo <= 0.5 <= f.kappa_hi for f in fits])
+    assert 0.56 <= cover <= 0.80, cover
+    f = fits[0]
+    assert (f.n_seeds, f.n_seeds_used, f.n_params_classical, f.n_params_screened) == (4, 4, 4, 5)
+    assert f.n_shells == 4 * len(R) and f.dof_screened == 4 * len(R) - 5
+    assert f.delta_bic == pytest.approx(f.likelihood_ratio - math.log(f.n_shells))
+    assert f.response == "anomalous" and f.covariance == "full" and len(f.amplitudes) == 4
+    # four seeds constrain kappa about twice as well as one
+    one = _joint_draws(0.25, n=30, seed=2, n_seeds=1)
+    four = _joint_draws(0.25, n=30, seed=2, n_seeds=4)
+    width = lambda fs: np.median([x.kappa_hi - x.kappa_lo for x in fs])  # noqa: E731
+    assert 1.5 < width(one) / width(four) < 2.6
+
+
+def test_shared_amplitude_is_biased_when_amplitudes_scatter():
+    """Seed amplitudes scattering by 20 %: a shared amplitude misfits (chi2/dof >> 1), per-seed does not."""
+    per_seed = _joint_draws(0.25, n=20, seed=3, amp_spread=0.2, sem_scale=2e-4)
+    shared = _joint_draws(0.25, n=20, seed=3, amp_spread=0.2, shared=True, sem_scale=2e-4)
+    assert np.median([f.chi2_red_screened for f in per_seed]) < 1.5
+    assert np.median([f.chi2_red_screened for f in shared]) > 3.0
+    assert shared[0].n_params_screened == 2 and shared[0].amplitude_model == "shared"
+    # equal amplitudes: the shared fit is as good and tighter or equal
+    eq_shared = _joint_draws(0.25, n=20, seed=4, shared=True, sem_scale=2e-4)
+    assert np.median([f.chi2_red_screened for f in eq_shared]) < 1.5
+
+
+def test_joint_fit_fallbacks_never_raise():
+    mean, r_mean, r_std = shell_moments(0.25, amp_of(0.25))
+    sem = 2e-3 / R
+    good = ProfileInput(r=r_mean, d_r=mean, d_r_sem=sem, count=COUNT, r_spread=r_std)
+    nan = ProfileInput(r=R, d_r=np.full(R.shape, np.nan), d_r_sem=sem, count=COUNT)
+    zeros = ProfileInput(r=R, d_r=np.zeros(R.shape), d_r_sem=np.zeros(R.shape), count=COUNT)
+    singular = ProfileInput(r=r_mean, d_r=mean, d_r_sem=sem, count=COUNT, r_spread=r_std,
+                            cov=np.outer(sem, sem))
+    res = fit_joint([good, nan, zeros, singular], R_OUT, R_IN)
+    assert res.n_seeds == 4 and res.n_seeds_used == 2
+    assert "seed 1" in res.notes and "seed 2" in res.notes
+    assert "seed 3" in res.cov_regularisation and "floored" in res.cov_regularisation
+    assert res.covariance == "mixed" and math.isfinite(res.kappa)
+    none = fit_joint([nan, zeros], R_OUT, R_IN)
+    assert none.response == "undetermined" and "no seed" in none.reason
+    empty = fit_joint([], R_OUT, R_IN)
+    assert empty.response == "undetermined" and empty.reason
+
+
+def test_summary_classes_fractions_and_flags():
+    """fast-decay is its own class: counted in its own fraction, not in the anomalous one."""
+    mean, r_mean, r_std = shell_moments(0.25, amp_of(0.25))
+    sem = 2e-4 / R
+    rng = np.random.default_rng(9)
+    cov = correlated_cov(sem)
+    responses = ["anomalous", "fast-decay", "fast-decay", "quasi-elastic"]
+    records = [record(s, mean + np.linalg.cholesky(cov) @ rng.standard_normal(R.shape), sem, r_mean, r_std,
+                      cov=cov, response=resp) for s, resp in enumerate(responses)]
+    records.append(record(0, mean, sem, r_mean, r_std, k_n=2000.0))  # a point without covariance
+    summary = build_summary(records)
+    point = summary.sel(k_n=1000.0).squeeze()
+    assert float(point.anomalous_fraction) == 0.25
+    assert float(point.fast_decay_fraction) == 0.5
+    assert float(point.quasi_elastic_fraction) == 0.25
+    assert int(point.response) == RESPONSE_CODES["anomalous"]
+    assert float(point.kappa_lo) <= 0.5 <= float(point.kappa_hi)
+    assert float(point.kappa_lo) < float(point.kappa) < float(point.kappa_hi)
+    assert int(point.fit_covariance) == 1 and int(point.n_seeds) == 4
+    other = summary.sel(k_n=2000.0).squeeze()
+    assert int(other.fit_covariance) == 0 and "no d_r_cov" in str(other.fit_notes.values)
+    assert summary.response.attrs["flag_meanings"] == "quasi-elastic anomalous undetermined fast-decay"
+    np.testing.assert_array_equal(summary.response.attrs["flag_values"], [0, 1, 2, 3])
+    for name in ("kappa_lo", "kappa_hi", "likelihood_ratio", "fast_decay_fraction"):
+        assert summary[name].attrs["units"], name
