@@ -232,11 +232,13 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
     Returns
     -------
     dict
-        ``r``, ``r_mean`` (count-weighted mean particle radius), ``d_r`` (count-weighted mean), ``d_r_sem``, ``count`` (summed),
+        ``r``, ``r_mean`` (count-weighted mean particle radius), ``r_std`` (pooled radial spread),
+        ``d_r`` (count-weighted mean), ``d_r_sem``, ``count`` (summed),
         ``n_seeds`` and ``sem_method`` (``"seed scatter"`` or ``"pooled"``).
     """
     r = np.asarray(profiles[0]["r"], dtype=float)
     r_mean_all = np.array([p.get("r_mean", p["r"]) for p in profiles], dtype=float)
+    r_std_all = np.array([p.get("r_std", np.zeros(len(r))) for p in profiles], dtype=float)
     for p in profiles[1:]:
         if len(p["r"]) != len(r) or not np.allclose(p["r"], r):
             raise ValueError("profiles of one ensemble must share their shell grid")
@@ -248,6 +250,9 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (count * d_masked).sum(axis=0) / total
         r_mean = (count * np.where(count > 0, r_mean_all, 0.0)).sum(axis=0) / total
+        # pooled radial spread: within-seed variance plus the spread of the seed means
+        r_var = np.where(count > 0, np.nan_to_num(r_std_all) ** 2 + (r_mean_all - r_mean) ** 2, 0.0)
+        r_std = np.sqrt((count * r_var).sum(axis=0) / total)
         n_seeds = len(profiles)
         if n_seeds >= min_seeds_scatter:
             # the seed-to-seed scatter contains the disorder of the packings, which
@@ -260,7 +265,7 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
         else:
             ensemble_sem = np.sqrt(np.nansum((count * sem) ** 2, axis=0)) / total
             method = "pooled"
-    return {"r": r, "r_mean": r_mean, "d_r": mean, "d_r_sem": ensemble_sem, "count": total,
+    return {"r": r, "r_mean": r_mean, "r_std": r_std, "d_r": mean, "d_r_sem": ensemble_sem, "count": total,
             "n_seeds": n_seeds, "sem_method": method}
 
 
@@ -282,6 +287,8 @@ ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
     "amplitude_classical": ("dimensionless", "seed mean of the classical amplitudes"),
     "n_shells": ("dimensionless", "shells used by the joint fit, summed over seeds"),
     "n_seeds_used": ("dimensionless", "seeds with enough usable shells, fitted jointly"),
+    "r_min_fit": ("lj length", "smallest radius of a fitted shell"),
+    "r_max_fit": ("lj length", "largest radius of a fitted shell"),
 }
 """FitResult fields stored in the summary (unit, long_name)."""
 
@@ -346,7 +353,8 @@ def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) 
     except ValueError:
         n = len(profiles[0]["r"])
         nan = np.full(n, np.nan)
-        return {"r": np.asarray(profiles[0]["r"], dtype=float), "r_mean": nan, "d_r": nan, "d_r_sem": nan,
+        return {"r": np.asarray(profiles[0]["r"], dtype=float), "r_mean": nan, "r_std": nan, "d_r": nan,
+                "d_r_sem": nan,
                 "count": nan, "n_seeds": len(profiles), "sem_method": "none (shell grids differ)"}
 
 
@@ -408,6 +416,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         rows.append(row)
         for i in range(len(ens["r"])):
             shell_rows.append({**dict(zip(ENSEMBLE_DIMS, key)), "shell": i, "ensemble_r": ens["r"][i],
+                               "ensemble_r_mean": ens["r_mean"][i], "ensemble_r_std": ens["r_std"][i],
                                "ensemble_d_r": ens["d_r"][i], "ensemble_d_r_sem": ens["d_r_sem"][i],
                                "ensemble_count": ens["count"][i]})
     table = pd.DataFrame(rows).set_index(list(ENSEMBLE_DIMS))
@@ -435,6 +444,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                                                            "delta R_eff"),
         "nonaffine_fraction": ("dimensionless", "seed mean of the median non-affine fraction"),
         "ensemble_r": ("lj length", "shell centre"),
+        "ensemble_r_mean": ("lj length", "count-weighted mean particle radius in the shell"),
+        "ensemble_r_std": ("lj length", "radial spread of the particles in the shell, pooled over seeds"),
         "ensemble_d_r": ("lj length", "count-weighted seed mean of the radial displacement (display only)"),
         "ensemble_d_r_sem": ("lj length", "standard error of ensemble_d_r (display only)"),
         "ensemble_count": ("dimensionless", "particles in the shell, summed over seeds"),

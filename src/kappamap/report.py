@@ -9,22 +9,38 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
+from .fit.search import shell_basis
 from .phasemap import RESPONSE_CODES
 
-CLASSIFICATION_RULE = (
-    f"delta_bic = BIC(classical) - BIC(screened). Anomalous if delta_bic > {DELTA_BIC_ANOMALOUS:g} "
-    f"(strong evidence for screening, Kass & Raftery 1995) and kappa is resolved inside the search range; "
-    f"quasi-elastic if delta_bic < {DELTA_BIC_QUASI_ELASTIC:g} and the classical fit is acceptable "
-    f"(chi-square p-value >= {P_ACCEPT_CLASSICAL:g}); undetermined otherwise, or when the profile's "
-    f"signal is below {MIN_SIGNAL_SNR:g} sigma, or too few shells are usable. Errors are scaled up by "
-    f"sqrt(chi2/dof) of the screened fit when that exceeds 1."
-)
+
+def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
+                        delta_bic_quasi_elastic: float = DELTA_BIC_QUASI_ELASTIC,
+                        p_accept_classical: float = P_ACCEPT_CLASSICAL,
+                        min_signal_snr: float = MIN_SIGNAL_SNR) -> str:
+    """The decision rule in words, with its thresholds (all dimensionless)."""
+    return (
+        f"Fits are generalised least squares with each run's shell covariance (diagonal d_r_sem where a profile "
+        f"has none); a point's seeds are fitted jointly with one kappa2. delta_bic = BIC(classical) - "
+        f"BIC(screened), the screened model having one parameter (kappa2) more. If delta_bic > "
+        f"{delta_bic_anomalous:g} (strong evidence, Kass & Raftery 1995) and kappa is resolved inside the "
+        f"search range: anomalous when kappa2 > 0 (dipole screening), fast-decay when kappa2 < 0 (the profile "
+        f"decays faster than the classical 1/r^2; not screening, not counted as anomalous). Quasi-elastic if "
+        f"delta_bic < {delta_bic_quasi_elastic:g} and the classical fit is acceptable (chi-square p-value "
+        f">= {p_accept_classical:g} with the same error scale); undetermined otherwise, or when the signal is "
+        f"below {min_signal_snr:g} sigma, or too few shells are usable. Errors are scaled up by sqrt(chi2/dof) "
+        f"of the screened fit when that exceeds 1. kappa intervals are profile-likelihood (Delta chi2 = 1) "
+        f"intervals, asymmetric near kappa = 0."
+    )
+
+
+CLASSIFICATION_RULE = classification_rule()
 
 RESPONSE_NAMES = {code: name for name, code in RESPONSE_CODES.items()}
-RESPONSE_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "0.6"}
+RESPONSE_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "0.6", 3: "tab:purple"}
 
 
 def _label(value: float) -> str:
@@ -34,9 +50,11 @@ def _label(value: float) -> str:
 def phase_map_figure(summary: xr.Dataset) -> Figure:
     """Ensemble phase map: one panel per (n_atoms, drag_ratio, inflation), k_n across, phi up.
 
-    Cell colour is the fraction of seeds classified anomalous; the text gives the
-    ensemble class, kappa +- kappa_err [1/lj length] and delta BIC.  A hatched
-    cell has at least one seed whose relaxation did not converge.
+    Cell colour is the fraction of seeds classified anomalous (screened, kappa2 > 0);
+    the text gives the class of the joint fit of all seeds, its kappa with the
+    profile-likelihood interval [1/lj length], delta BIC and the fraction of
+    seeds that are fast-decay.  A hatched cell has at least one seed whose
+    relaxation did not converge.
     """
     panels = [(n, d, i) for n in summary.n_atoms.values for d in summary.drag_ratio.values
               for i in summary.inflation.values]
@@ -55,8 +73,10 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
                     ax.text(ix, iy, "no data", ha="center", va="center", fontsize=8)
                     continue
                 name = RESPONSE_NAMES.get(int(sub.response), "undetermined")
-                text = (f"{name}\nkappa = {float(sub.kappa):.3g} +- {float(sub.kappa_err):.2g}\n"
-                        f"dBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}")
+                text = (f"{name}\nkappa = {float(sub.kappa):.3g}\n[{float(sub.kappa_lo):.3g}, "
+                        f"{float(sub.kappa_hi):.3g}]\ndBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}"
+                        + (f", fast-decay {float(sub.fast_decay_fraction):.2g}"
+                           if "fast_decay_fraction" in sub and float(sub.fast_decay_fraction) > 0 else ""))
                 ax.text(ix, iy, text, ha="center", va="center", fontsize=7)
                 if conv[iy, ix] < 1.0:
                     ax.add_patch(_hatch(ix, iy))
@@ -67,7 +87,8 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
         ax.set_title(f"N = {int(n)}, drag ratio {d:g}, inflation {infl:g} %", fontsize=9)
     if image is not None:
         fig.colorbar(image, ax=list(axes), label="fraction of seeds anomalous [dimensionless]")
-    fig.suptitle("Seed-ensemble response (hatched: a relaxation did not converge)")
+    fig.suptitle("Joint fit of all seeds per point; colour: fraction of seeds anomalous "
+                 "(hatched: a relaxation did not converge)")
     return fig
 
 
@@ -77,29 +98,75 @@ def _hatch(ix: int, iy: int):
     return Rectangle((ix - 0.5, iy - 0.5), 1, 1, fill=False, hatch="///", edgecolor="k", linewidth=0)
 
 
+def _points(summary: xr.Dataset) -> list[dict]:
+    """Coordinates of every point of the summary that holds a fit."""
+    frame = summary[["n_seeds"]].to_dataframe().reset_index()
+    frame = frame[np.isfinite(frame["n_seeds"])]
+    return [dict(zip(frame.columns[:-1], row[:-1])) for row in frame.itertuples(index=False)]
+
+
 def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
-    """Seed-averaged profiles d_r(r) [lj length], one panel per (phi, inflation), one line per k_n."""
-    rows = [(p, i) for p in summary.phi.values for i in summary.inflation.values]
-    fig = Figure(figsize=(9, 3.0 * len(rows)), layout="constrained")
-    axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
-    for ax, (phi, infl) in zip(axes, rows):
-        for n in summary.n_atoms.values:
-            for d in summary.drag_ratio.values:
-                for k_n in summary.k_n.values:
-                    sub = summary.sel(n_atoms=n, drag_ratio=d, phi=phi, inflation=infl, k_n=k_n)
-                    r = sub.ensemble_r.values
-                    if not np.isfinite(r).any():
-                        continue
-                    ax.errorbar(r, sub.ensemble_d_r.values, yerr=sub.ensemble_d_r_sem.values, marker="o",
-                                ms=3, capsize=2, lw=1,
-                                label=f"k_n {k_n:g}, N {int(n)}, drag {d:g}: "
-                                      f"{RESPONSE_NAMES.get(int(sub.response), '?')}")
-        ax.axhline(0.0, color="0.5", lw=0.5)
-        ax.set_xlabel("r [lj length]")
-        ax.set_ylabel("d_r [lj length]")
-        ax.set_title(f"phi = {phi:g}, inflation {infl:g} %", fontsize=9)
-        ax.legend(fontsize=7)
+    """Every point: seed-mean profile relative to the joint classical fit, and residuals normalised by its errors.
+
+    Left: ``d_r / d_classical`` [dimensionless] of the seed-mean profile with
+    the joint screened fit (seed-mean amplitudes) over the classical one (the
+    line at 1 is classical).  Right: ``(d_r - model) / s.e.m.``
+    [dimensionless] for both models.  The models are averaged over each
+    shell's radial spread, as in the fit; the seed-mean profile and its
+    errors are for display (the fit is the joint fit of the seeds).
+    """
+    points = _points(summary)
+    fig = Figure(figsize=(11, 2.6 * max(1, len(points))), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(max(1, len(points)), 2, squeeze=False)
+    for (ax_ratio, ax_res), point in zip(axes, points):
+        sub = summary.sel(point)
+        r = sub.ensemble_r_mean.values if "ensemble_r_mean" in sub else sub.ensemble_r.values
+        r = np.where(np.isfinite(r), r, sub.ensemble_r.values)
+        spread = np.nan_to_num(sub.ensemble_r_std.values) if "ensemble_r_std" in sub else None
+        d, e = sub.ensemble_d_r.values, sub.ensemble_d_r_sem.values
+        r_out = float(sub.r_out)
+        a_c, a_s, k2 = float(sub.amplitude_classical), float(sub.amplitude), float(sub.kappa2)
+        name = RESPONSE_NAMES.get(int(sub.response), "?")
+        label = ", ".join(f"{k} {v:g}" for k, v in point.items())
+        ok = np.isfinite(d) & np.isfinite(r) & (r > 0) & (r < r_out)
+        if "r_min_fit" in sub and np.isfinite(float(sub.r_min_fit)):  # the fitted shells only
+            ok &= (r >= float(sub.r_min_fit) - 1e-9) & (r <= float(sub.r_max_fit) + 1e-9)
+        if np.isfinite([a_c, a_s, k2, r_out]).all() and ok.any():
+            rr = np.linspace(max(float(r[ok].min()) * 0.8, 0.3), r_out, 300)
+            with np.errstate(all="ignore"):
+                cl_sh = a_c * shell_basis(r[ok], None if spread is None else spread[ok], 0.0, r_out)
+                sc_sh = a_s * shell_basis(r[ok], None if spread is None else spread[ok], k2, r_out)
+                ax_ratio.errorbar(r[ok], d[ok] / cl_sh, yerr=e[ok] / np.abs(cl_sh), fmt="o", ms=3, color="k",
+                                  capsize=1.5, label="seed mean")
+                ax_ratio.plot(rr, (a_s * shell_basis(rr, None, k2, r_out)) / (a_c * shell_basis(rr, None, 0.0, r_out)),
+                              "--", color="tab:red", label=f"screened, kappa = {float(sub.kappa):.3g} 1/lj length")
+                ax_res.plot(r[ok], (d[ok] - cl_sh) / e[ok], "o-", ms=3, lw=0.7, color="tab:blue", label="classical")
+                ax_res.plot(r[ok], (d[ok] - sc_sh) / e[ok], "s--", ms=3, lw=0.7, color="tab:red", mfc="none",
+                            label="screened")
+        ax_ratio.axhline(1.0, color="tab:blue", lw=1.0, label="classical")
+        ax_res.axhspan(-1, 1, color="0.9", zorder=0)
+        ax_res.axhline(0.0, color="0.5", lw=0.5)
+        ax_ratio.set_ylim(*_ratio_limits(ax_ratio))
+        for ax in (ax_ratio, ax_res):
+            ax.set_xlabel("r [lj length]", fontsize=8)
+            ax.set_xlim(0, r_out * 1.02 if np.isfinite(r_out) else None)
+        ax_ratio.set_ylabel("d_r / d_classical [dimensionless]", fontsize=8)
+        ax_res.set_ylabel("(d_r - model) / s.e.m. [dimensionless]", fontsize=8)
+        ax_ratio.set_title(f"{label}: {name}, dBIC = {float(sub.delta_bic):.1f}", fontsize=8)
+        ax_res.set_title(f"residuals, {int(sub.n_seeds)} seeds", fontsize=8)
+        ax_ratio.legend(fontsize=6)
     return fig
+
+
+def _ratio_limits(ax) -> tuple[float, float]:
+    ys = np.concatenate([np.asarray(line.get_ydata(), float) for line in ax.get_lines()] or [np.array([1.0])])
+    ys = ys[np.isfinite(ys)]
+    if not len(ys):
+        return 0.0, 2.0
+    lo, hi = np.percentile(ys, [3, 97])
+    pad = 0.15 * max(hi - lo, 0.2)
+    return float(min(lo, 1.0) - pad), float(max(hi, 1.0) + pad)
 
 
 SCATTER_AXES = (
@@ -113,8 +180,9 @@ SCATTER_AXES = (
 def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
     """kappa [1/lj length] against pressure, contact damping ratio and non-affine fraction.
 
-    Small dots are single seeds, large points with error bars the seed
-    ensembles; the colour is the class.  A black cross marks a seed whose
+    Small dots are single seeds, large points the joint fits of the seed
+    ensembles with their (asymmetric) profile-likelihood intervals; the
+    colour is the class.  A black cross marks a seed whose
     relaxation did not converge.  A quantity missing from the records is
     stated on its panel, not left blank.
     """
@@ -122,7 +190,7 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
     axes = fig.subplots(1, len(SCATTER_AXES), squeeze=False)[0]
     seeds = phase_map.to_dataframe().reset_index()
     seeds = seeds[np.isfinite(seeds["kappa"])]
-    ensembles = summary[["kappa", "kappa_err", "response"]
+    ensembles = summary[["kappa", "kappa_lo", "kappa_hi", "response"]
                         + [name for name, _, _ in SCATTER_AXES if name in summary]].to_dataframe().reset_index()
     ensembles = ensembles[np.isfinite(ensembles["kappa"])]
     for ax, (name, label, scale) in zip(axes, SCATTER_AXES):
@@ -135,15 +203,17 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
             one = seeds[seeds["response"] == code]
             ax.scatter(one[name], one["kappa"], s=10, color=colour, alpha=0.5, linewidths=0)
             ens = ensembles[ensembles["response"] == code] if name in ensembles else ensembles.iloc[:0]
-            ax.errorbar(ens[name], ens["kappa"], yerr=ens["kappa_err"], fmt="o", ms=6, color=colour, mec="k",
-                        capsize=2, label=f"{RESPONSE_NAMES[code]} (ensemble)")
+            yerr = np.vstack([ens["kappa"] - ens["kappa_lo"], ens["kappa_hi"] - ens["kappa"]])
+            ax.errorbar(ens[name], ens["kappa"], yerr=yerr, fmt="o", ms=6, color=colour, mec="k",
+                        capsize=2, label=f"{RESPONSE_NAMES[code]} (joint fit)")
         unconverged = seeds[seeds["converged"] == 0]
         ax.scatter(unconverged[name], unconverged["kappa"], marker="x", s=25, color="k", label="not converged")
         values = seeds[name][np.isfinite(seeds[name])]
         if scale == "log" and (values > 0).all():
             ax.set_xscale("log")
     axes[0].legend(fontsize=7)
-    fig.suptitle("kappa of every seed (dots) and of the seed ensembles (points with errors), coloured by class")
+    fig.suptitle("kappa of every seed (dots) and of the joint fit of each point's seeds (points with "
+                 "profile-likelihood intervals), coloured by class")
     return fig
 
 
@@ -190,6 +260,8 @@ def _table(ds: xr.Dataset, names: list[str]) -> str:
         for col, value in zip(frame.columns, row):
             if col == "response":
                 value = RESPONSE_NAMES.get(int(value), "?")
+            elif col == "fit_covariance":
+                value = {0: "diagonal", 1: "full", 2: "mixed"}.get(int(value), "?")
             elif isinstance(value, float):
                 value = f"{value:.4g}"
             cells.append(f"<td>{html.escape(str(value))}</td>")
@@ -208,8 +280,10 @@ def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | 
                      for f in figures)
     flagged = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in not_converged.index) or "<li>none</li>"
     sick = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in unhealthy.index) or "<li>none</li>"
-    columns = ["response", "kappa", "kappa_err", "kappa2", "delta_bic", "d0", "n_seeds",
-               "anomalous_fraction", "converged_fraction", "pressure", "contact_number", "contacts_changed"]
+    columns = [c for c in ["response", "kappa", "kappa_lo", "kappa_hi", "kappa2", "delta_bic", "likelihood_ratio",
+                           "d0", "n_seeds", "n_seeds_used", "anomalous_fraction", "fast_decay_fraction",
+                           "converged_fraction", "pressure", "contact_number", "contacts_changed", "fit_notes"]
+               if c in summary]
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>kappamap phase map</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse;font-size:80%}}
@@ -220,7 +294,7 @@ LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities 
 <p><b>Classification rule.</b> {html.escape(classification_rule)}</p>
 <p><b>Ensemble errors.</b> {html.escape(summary.attrs.get('ensemble_sem_note', ''))}</p>
 {images}
-<h2>Seed ensembles</h2>
+<h2>Seed ensembles (joint fit of all seeds of a point)</h2>
 {_table(summary, columns)}
 <h2>Runs that did not converge (kept in the map, flagged)</h2><ul>{flagged}</ul>
 <h2>Runs that failed the pressure-ratio health check</h2><ul>{sick}</ul>

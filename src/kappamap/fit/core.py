@@ -135,9 +135,10 @@ def fit_profile(
 
 
 def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max: float,
-            min_count: int, eigen_floor: float) -> tuple[list[Block], list[str], list[str], list[str]]:
-    """Usable, whitened blocks; the covariance kinds, regularisation notes and drop reasons."""
-    blocks, kinds, notes, dropped = [], [], [], []
+            min_count: int, eigen_floor: float
+            ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
+    """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons."""
+    blocks, used, kinds, notes, dropped = [], [], [], [], []
     for i, p in enumerate(profiles):
         shells, why = select_shells(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_min, r_max,
                                     min_count=min_count, cov=p.cov, r_spread=p.r_spread)
@@ -146,10 +147,11 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
             continue
         whiten, kind, note = make_whitener(shells.sem, shells.cov, eigen_floor)
         blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten))
+        used.append(i)
         kinds.append(kind)
         if note:
             notes.append(f"seed {i}: {note}" if len(profiles) > 1 else note)
-    return blocks, kinds, notes, dropped
+    return blocks, used, kinds, notes, dropped
 
 
 def fit_joint(
@@ -221,7 +223,7 @@ def fit_joint(
         return res
     r_lo = r_min if r_min is not None else (float(r_in) if math.isfinite(r_in) else 0.0)
     r_hi = r_max if r_max is not None else float(r_out)
-    blocks, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
+    blocks, used, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
                                             cov_eigen_floor)
     res.covariance = ("full" if kinds and all(k == "full" for k in kinds)
                       else "mixed" if "full" in kinds else "diagonal")
@@ -241,7 +243,7 @@ def fit_joint(
         float(kappa2_bounds[0]), float(kappa2_bounds[1]))
     res.kappa2_search_min, res.kappa2_search_max = bounds
     search = search_kappa(problem, bounds, grid_step)
-    scale2 = _fill_fit(res, problem, search, inflate_errors)
+    scale2 = _fill_fit(res, problem, search, inflate_errors, used)
     _fill_interval(res, problem, search, scale2)
     _fill_d0(res, problem, scale2)
     _fill_evidence(res, problem, scale2)
@@ -249,20 +251,32 @@ def fit_joint(
     return res
 
 
-def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool) -> float:
-    """Both fits' parameters and goodness; returns the error scale squared."""
+def _per_seed(values: NDArray[np.float64], used: list[int], n_seeds: int) -> list[float]:
+    out = [_NAN] * n_seeds
+    for i, v in zip(used, values):
+        out[i] = float(v)
+    return out
+
+
+def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool, used: list[int]) -> float:
+    """Both fits' parameters and goodness; returns the error scale squared.
+
+    ``amplitudes`` and ``amplitudes_classical`` have one entry per input seed,
+    NaN for seeds left out; ``amplitude`` and ``amplitude_classical`` are
+    their means over the fitted seeds.
+    """
     n, k = problem.n_data, problem.n_amplitudes
     res.n_params_classical, res.n_params_screened = k, k + 1
     res.dof_classical, res.dof_screened = n - k, n - k - 1
     res.chi2_zero = problem.chi2_zero()
     chi2_c, amps_c = problem.fit(np.array([0.0]))
     res.chi2_classical = float(chi2_c[0])
-    res.amplitudes_classical = [float(a) for a in amps_c[0]]
+    res.amplitudes_classical = _per_seed(amps_c[0], used, res.n_seeds)
     res.amplitude_classical = float(np.mean(amps_c[0]))
     k2 = float(signed_kappa2(search.s_best))
     _, amps = problem.fit(np.array([k2]))
     res.kappa2, res.kappa = k2, abs(search.s_best)
-    res.amplitudes = [float(a) for a in amps[0]]
+    res.amplitudes = _per_seed(amps[0], used, res.n_seeds)
     res.amplitude = float(np.mean(amps[0]))
     res.branch = ("oscillatory (j1, y1)" if k2 > 0 else "modified (i1, k1)" if k2 < 0
                   else "classical (kappa2 = 0)")
@@ -302,11 +316,16 @@ def _fill_d0(res: FitResult, problem: Problem, scale2: float) -> None:
     res.d0_classical = res.amplitude_classical * bc_in
     scale_c = max(1.0, res.chi2_red_classical) if res.inflate_errors and math.isfinite(
         res.chi2_red_classical) else 1.0
-    res.d0_classical_err = _d0_error(problem, 0.0, np.array(res.amplitudes_classical), r_in,
+    res.d0_classical_err = _d0_error(problem, 0.0, _fitted(res.amplitudes_classical), r_in,
                                      scale_c, vary_kappa=False)
     res.d0 = res.amplitude * float(screened_basis(r_in, res.kappa2, R))
-    res.d0_err = _d0_error(problem, res.kappa2, np.array(res.amplitudes), r_in, scale2,
+    res.d0_err = _d0_error(problem, res.kappa2, _fitted(res.amplitudes), r_in, scale2,
                            vary_kappa=True)
+
+
+def _fitted(values: list[float]) -> NDArray[np.float64]:
+    v = np.asarray(values, dtype=float)
+    return v[np.isfinite(v)]
 
 
 def _d0_error(problem: Problem, k2: float, amps: NDArray[np.float64], r_in: float, scale2: float,

@@ -41,13 +41,47 @@ from scipy import optimize
 from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
 
-__all__ = ["Block", "Problem", "Search", "search_kappa", "kappa_interval", "default_bounds",
+__all__ = ["Block", "Problem", "shell_basis", "Search", "search_kappa", "kappa_interval", "default_bounds",
            "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
 
 #: default search bound |kappa| <= factor * pi / (median shell spacing).
 DEFAULT_KAPPA_MAX_FACTOR = 0.5
 #: default grid step of the kappa search, in units of 1 / r_out (radians of phase).
 DEFAULT_GRID_STEP = 0.1
+
+
+def shell_basis(r: NDArray[np.float64], spread: NDArray[np.float64] | None,
+                kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
+    """Screened basis averaged over each shell's radial spread (not whitened) [lj length].
+
+    The shell value is ``(b(r - s) + b(r + s)) / 2``, which has the shell's first
+    two moments of r and removes the curvature bias ``b'' s**2 / 2`` of a point
+    evaluation; ``spread`` None or all 0 gives ``b(r)``.  ``kappa2 = 0`` is the
+    classical basis.
+
+    Parameters
+    ----------
+    r, spread : ndarray, shape (n,)
+        Shell radii and radial spreads [lj length].
+    kappa2 : float or ndarray, shape (m,)
+        Signed kappa2 [lj length**-2].
+    r_out : float
+        Wall radius [lj length].
+
+    Returns
+    -------
+    ndarray, shape (n,) for a scalar ``kappa2``, else (m, n)
+    """
+    r = np.asarray(r, dtype=float)
+    k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
+    two_point = spread is not None and bool(np.any(np.asarray(spread) > 0))
+    q = np.concatenate([r - spread, r + spread]) if two_point else r
+    with np.errstate(all="ignore"):
+        raw = screened_basis(q[None, :], k2[:, None], r_out)
+    n = len(r)
+    if two_point:
+        raw = 0.5 * (raw[:, :n] + raw[:, n:])
+    return raw[0] if np.ndim(kappa2) == 0 else raw
 
 
 @dataclass
@@ -63,29 +97,9 @@ class Block:
     y: NDArray[np.float64]
     whiten: Whitener
 
-    @property
-    def quadrature(self) -> NDArray[np.float64]:
-        """Radii at which the model is evaluated: (x - s, x + s) with a spread, else x."""
-        if np.any(self.spread > 0):
-            return np.concatenate([self.x - self.spread, self.x + self.spread])
-        return self.x
-
     def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
-        """Whitened basis, shape (m, n) for ``kappa2`` of shape (m,) (or (n,) for a scalar).
-
-        With a spread the shell value is ``(b(x - s) + b(x + s)) / 2``, which has
-        the shell's first two moments of r (removes the curvature bias
-        ``b'' s**2 / 2`` of a point evaluation).
-        """
-        k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
-        q = self.quadrature
-        with np.errstate(all="ignore"):
-            raw = screened_basis(q[None, :], k2[:, None], r_out)
-        n = len(self.x)
-        if len(q) == 2 * n:
-            raw = 0.5 * (raw[:, :n] + raw[:, n:])
-        out = self.whiten(raw)
-        return out[0] if np.ndim(kappa2) == 0 else out
+        """Whitened shell basis (see :func:`shell_basis`), shape (m, n) for ``kappa2`` of shape (m,)."""
+        return self.whiten(shell_basis(self.x, self.spread, kappa2, r_out))
 
 
 @dataclass
