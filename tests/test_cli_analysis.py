@@ -118,11 +118,13 @@ def test_plot_run(dumps, tmp_path):
     ds = read_profile(nc)
     res = fit_dataset(ds)
     fig = plot_run(ds, res, None, "test run")
-    ax, ax2 = fig.axes[:2]
+    ax = fig.axes[0]
     assert ax.get_xlabel() == "r [lj length]" and ax.get_ylabel() == "d_r [lj length]"
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert any("κ =" in s and "±" in s and "ΔBIC" in s for s in labels)
-    assert any(a.get_ylabel() == "d_r [lj length]" for a in fig.axes[2:])  # colorbar
+    assert "classical" in labels and "screened" in labels
+    texts = [t.get_text() for a in fig.axes for t in a.texts]
+    assert any("κ =" in s and "interval" in s and "ΔBIC" in s for s in texts)
+    assert any(a.get_ylabel() == "d_r [lj length]" for a in fig.axes[5:])  # colorbar
     png = tmp_path / "run.png"
     fig.savefig(png)
     assert png.stat().st_size > 10_000

@@ -309,6 +309,8 @@ def plot_ensemble(profiles: Sequence[Mapping[str, Any]], fit: FitResult | Mappin
     axes = _four_panels(fig, fig.add_gridspec(1, 1)[0])
     r_out = float(profiles[0]["r_out"]) if profiles else float(_get(fit, "r_out"))
     r_in = float(profiles[0].get("r_in", math.nan)) if profiles else math.nan
+    lo, hi = float(_get(fit, "r_min_fit")), float(_get(fit, "r_max_fit"))
+    fit_range = (lo, hi) if math.isfinite(lo) and math.isfinite(hi) else None
     for i, prof in enumerate(profiles):
         ds = xr.Dataset({k: ("r", np.asarray(prof[k], dtype=float)) for k in ("r_mean", "r_std", "d_r", "d_r_sem")
                          if k in prof}, coords={"r": np.asarray(prof["r"], dtype=float)})
@@ -319,7 +321,7 @@ def plot_ensemble(profiles: Sequence[Mapping[str, Any]], fit: FitResult | Mappin
         draw_fit_panels(axes, r, spread, ds["d_r"].to_numpy(), ds["d_r_sem"].to_numpy(),
                         curves, r_in if math.isfinite(r_in) else 0.5, label=label,
                         colour=colour, curve_labels=("classical (per seed)", "screened, joint κ") if i == 0
-                        else (None, None))
+                        else (None, None), fit_range=fit_range)
     axes[0].text(0.98, 0.97, _fit_text(fit), transform=axes[0].transAxes, ha="right", va="top", fontsize=7,
                  bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.8"})
     _dress(axes, r_out, "")

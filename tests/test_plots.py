@@ -1,0 +1,105 @@
+"""Fit-checking figures (kappamap.plots, kappamap.report) on synthetic profiles with a known answer."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from kappamap.fit import fit_dataset, fit_joint
+from kappamap.fit.search import shell_basis
+from kappamap.phasemap import build_phase_map, build_summary, fit_point
+from kappamap.plots import plot_ensemble, plot_run
+from kappamap.report import ensemble_profiles_figure, html_report, kappa_scatter_figure, phase_map_figure
+from test_ensemble_fit import R, R_IN, R_OUT, amp_of, correlated_cov, record, shell_moments
+
+
+def _profile_ds(kappa2, seed=0):
+    rng = np.random.default_rng(seed)
+    mean, r_mean, r_std = shell_moments(kappa2, amp_of(kappa2))
+    sem = 2e-3 / R
+    y = mean + sem * rng.standard_normal(R.shape)
+    return xr.Dataset({"d_r": ("r", y), "d_r_sem": ("r", sem), "count": ("r", np.full(R.shape, 200)),
+                       "r_mean": ("r", r_mean), "r_std": ("r", r_std)},
+                      coords={"r": R}, attrs={"r_out": R_OUT, "r_in": R_IN})
+
+
+def _labelled_with_units(ax):
+    return "[" in ax.get_xlabel() and "]" in ax.get_xlabel() and "[" in ax.get_ylabel()
+
+
+def test_run_figure_residuals_and_ratio_are_the_fit():
+    ds = _profile_ds(0.25)
+    fit = fit_dataset(ds)
+    fig = plot_run(ds, fit, title="synthetic")
+    ax_d, ax_res, ax_ratio, ax_r2 = fig.axes[:4]
+    for ax in (ax_d, ax_res, ax_ratio, ax_r2):
+        assert _labelled_with_units(ax), ax.get_title()
+    r, sp = ds.r_mean.values, ds.r_std.values
+    d, e = ds.d_r.values, ds.d_r_sem.values
+    # residual panel: (d - shell model) / sem for both models, recomputed here
+    want_c = (d - fit.amplitude_classical * shell_basis(r, sp, 0.0, R_OUT)) / e
+    want_s = (d - fit.amplitude * shell_basis(r, sp, fit.kappa2, R_OUT)) / e
+    got = [np.asarray(line.get_ydata()) for line in ax_res.get_lines() if len(line.get_ydata()) == len(R)]
+    assert len(got) == 2
+    np.testing.assert_allclose(got[0], want_c, rtol=1e-10)
+    np.testing.assert_allclose(got[1], want_s, rtol=1e-10)
+    # screened truth: the classical residuals are structured, the screened ones are noise
+    assert np.sum(want_c**2) > 3 * np.sum(want_s**2)
+    assert abs(np.mean(want_s**2) - 1.0) < 0.8
+    # the ratio view has the classical line at exactly 1
+    assert any(np.allclose(line.get_ydata(), 1.0) for line in ax_ratio.get_lines())
+    texts = " ".join(t.get_text() for a in fig.axes for t in a.texts)
+    assert "anomalous" in texts and "interval" in texts
+
+
+def test_ensemble_figure_has_one_curve_pair_per_seed():
+    dss = [_profile_ds(0.25, seed=s) for s in range(3)]
+    profiles = [{"r": d.r.values, "r_mean": d.r_mean.values, "r_std": d.r_std.values, "d_r": d.d_r.values,
+                 "d_r_sem": d.d_r_sem.values, "r_out": R_OUT, "r_in": R_IN} for d in dss]
+    records = [record(s, p["d_r"], p["d_r_sem"], p["r_mean"], p["r_std"]) for s, p in enumerate(profiles)]
+    fit = fit_point(records)
+    fig = plot_ensemble(profiles, fit, seeds=[0, 1, 2])
+    ax_d, ax_res = fig.axes[:2]
+    for ax in fig.axes[:4]:
+        assert _labelled_with_units(ax)
+    assert len([line for line in ax_d.get_lines() if len(line.get_xdata()) == 400]) == 2 * 3
+    assert len([line for line in ax_res.get_lines() if len(line.get_ydata()) == len(R)]) == 2 * 3
+    # a seed left out of the joint fit is drawn without curves
+    bad = dict(profiles[1], d_r=np.full(len(R), np.nan))
+    fit2 = fit_joint([], R_OUT, R_IN)
+    fig2 = plot_ensemble([profiles[0], bad], fit2)
+    assert fig2.axes[0].get_lines() == [] or all(len(line.get_xdata()) != 400 for line in fig2.axes[0].get_lines())
+
+
+@pytest.fixture(scope="module")
+def summary_and_map():
+    rng = np.random.default_rng(5)
+    records = []
+    for k_n, k2, responses in ((1000.0, 0.25, ("anomalous", "anomalous")),
+                               (2000.0, 0.0, ("quasi-elastic", "fast-decay"))):
+        mean, r_mean, r_std = shell_moments(k2, amp_of(k2))
+        sem = 2e-4 / R
+        cov = correlated_cov(sem)
+        for s, resp in enumerate(responses):
+            rec = record(s, mean + np.linalg.cholesky(cov) @ rng.standard_normal(R.shape), sem, r_mean, r_std,
+                         cov=cov, response=resp, k_n=k_n)
+            rec.update(lammps_version="test", healthy=True, run_dir="")
+            rec["inflation"].update(steps=10)
+            rec["fit"].update(kappa=0.5, kappa2=0.25)
+            records.append(rec)
+    return build_summary(records), build_phase_map(records)
+
+
+def test_report_figures_show_classes_and_intervals(summary_and_map, tmp_path):
+    summary, phase_map = summary_and_map
+    fig = phase_map_figure(summary)
+    text = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+    assert "anomalous" in text and "quasi-elastic" in text and "fast-decay 0.5" in text
+    assert "[" in text  # kappa interval
+    ens = ensemble_profiles_figure(summary)
+    assert len(ens.axes) == 4 and all(_labelled_with_units(ax) for ax in ens.axes)
+    scatter = kappa_scatter_figure(phase_map, summary)
+    for f, name in ((fig, "pm"), (ens, "ens"), (scatter, "sc")):
+        f.savefig(tmp_path / f"{name}.png")
+        assert (tmp_path / f"{name}.png").stat().st_size > 5000
+    page = html_report(summary, phase_map, [tmp_path / "pm.png"], "rule")
+    assert "kappa_lo" in page and "fast_decay_fraction" in page
