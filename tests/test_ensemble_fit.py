@@ -166,3 +166,32 @@ def test_summary_classes_fractions_and_flags():
     np.testing.assert_array_equal(summary.response.attrs["flag_values"], [0, 1, 2, 3])
     for name in ("kappa_lo", "kappa_hi", "likelihood_ratio", "fast_decay_fraction"):
         assert summary[name].attrs["units"], name
+
+
+def test_tabulated_grid_equals_direct_evaluation(monkeypatch):
+    """Joint fits read the global grid's basis from a spline table; it matches direct evaluation."""
+    from kappamap.fit import search
+
+    rng = np.random.default_rng(21)
+    sem = 2e-3 / R
+    cov = correlated_cov(sem)
+    profiles = []
+    for _ in range(3):
+        mean, r_mean, r_std = shell_moments(0.25, amp_of(0.25))
+        profiles.append(ProfileInput(r=r_mean + 0.01 * rng.standard_normal(R.shape), r_spread=r_std, count=COUNT,
+                                     d_r=mean + np.linalg.cholesky(cov) @ rng.standard_normal(R.shape),
+                                     d_r_sem=sem, cov=cov))
+    tab = fit_joint(profiles, R_OUT, R_IN)
+    blocks = [search.Block(x=np.asarray(p.r), spread=np.asarray(p.r_spread), y=np.zeros(len(R)),
+                           whiten=search.Whitener(sem=sem)) for p in profiles]
+    problem = search.Problem(blocks=blocks, r_out=R_OUT)
+    grid = search._grid(-1.5, 1.5, 751)
+    direct = np.concatenate(problem.bases(search.signed_kappa2(grid)), axis=1)
+    table = search._basis_table(R_OUT, 0.125, -1.5, 1.5, 751)
+    q = problem._quad
+    raw = problem._whitened(table(q) / q**2)
+    np.testing.assert_allclose(np.concatenate(raw, axis=1), direct, rtol=1e-7, atol=1e-9 * np.abs(direct).max())
+    monkeypatch.setattr(search, "TABLE_MIN_BLOCKS", 100)
+    ref = fit_joint(profiles, R_OUT, R_IN)
+    for key in ("kappa2", "kappa_lo", "kappa_hi", "delta_bic", "chi2_screened"):
+        assert getattr(tab, key) == pytest.approx(getattr(ref, key), rel=1e-6), key

@@ -339,14 +339,13 @@ def _d0_error(problem: Problem, k2: float, amps: NDArray[np.float64], r_in: floa
     h = 1e-6 * max(1.0, abs(k2)) if k2 != 0 else 1e-8
     nb, shared = len(problem.blocks), problem.shared_amplitude
     n_amp = 1 if shared else nb
+    at = problem.bases(np.array([k2, k2 + h, k2 - h]))  # per block: rows b, b(k2 + h), b(k2 - h)
     cols = []
     for j in range(n_amp):
-        col = [blk.basis(k2, R) if (shared or i == j) else np.zeros(len(blk.x))
-               for i, blk in enumerate(problem.blocks)]
-        cols.append(np.concatenate(col))
+        cols.append(np.concatenate([b[0] if (shared or i == j) else np.zeros(b.shape[1])
+                                    for i, b in enumerate(at)]))
     if vary_kappa:
-        cols.append(np.concatenate([a * (blk.basis(k2 + h, R) - blk.basis(k2 - h, R)) / (2 * h)
-                                    for a, blk in zip(amps, problem.blocks)]))
+        cols.append(np.concatenate([a * (b[1] - b[2]) / (2 * h) for a, b in zip(amps, at)]))
     J = np.column_stack(cols)
     b_in = float(screened_basis(r_in, k2, R))
     g = [b_in / n_amp] * n_amp

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import cholesky
 
 __all__ = ["Whitener", "regularise_covariance", "make_whitener", "COV_EIGEN_FLOOR"]
 
@@ -52,13 +52,17 @@ class Whitener:
     sem: NDArray[np.float64]
     chol: NDArray[np.float64] | None = None
 
+    def __post_init__(self) -> None:
+        # L^-1 once (n is a few tens): whitening many basis vectors is then one matrix product.
+        # (numpy's inv, not scipy's solve_triangular: the latter is slow with a threaded BLAS
+        # on a loaded machine, ~20 ms for n = 25)
+        self._inv_t = None if self.chol is None else np.linalg.inv(self.chol).T
+
     def __call__(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
         """Whiten ``v`` of shape (..., n) [lj length] -> (..., n) [dimensionless]."""
-        if self.chol is None:
+        if self._inv_t is None:
             return v / self.sem
-        flat = np.reshape(v, (-1, v.shape[-1]))
-        out = solve_triangular(self.chol, flat.T, lower=True, check_finite=False).T
-        return np.reshape(out, v.shape)
+        return v @ self._inv_t
 
 
 def regularise_covariance(cov: NDArray[np.float64],

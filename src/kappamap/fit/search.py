@@ -30,6 +30,7 @@ to ``kappa = sqrt|kappa2|``; when the ``kappa2`` interval contains 0,
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize
+from scipy.interpolate import CubicSpline
 
 from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
@@ -102,6 +104,32 @@ class Block:
         return self.whiten(shell_basis(self.x, self.spread, kappa2, r_out))
 
 
+#: radial node spacing of the tabulated basis of a joint fit's global grid [lj length].
+TABLE_SPACING = 0.02
+#: joint fits of at least this many seeds evaluate the global grid from the table.
+TABLE_MIN_BLOCKS = 2
+
+
+@functools.lru_cache(maxsize=4)
+def _basis_table(r_out: float, r_lo: float, s_lo: float, s_hi: float, n_grid: int) -> CubicSpline:
+    """Cubic spline in r of ``r**2 b(r; kappa2)`` on the kappa grid, for ``r_lo <= r <= r_out``.
+
+    ``r**2 b`` is smooth down to r = 0 (``b`` goes like 1/r**2 there); with
+    node spacing :data:`TABLE_SPACING` the relative interpolation error is
+    about ``(k h)**4 / 384 < 1e-8`` for the default search range.
+    """
+    grid = _grid(s_lo, s_hi, n_grid)
+    nodes = np.linspace(r_lo, r_out, max(8, int(math.ceil((r_out - r_lo) / TABLE_SPACING)) + 1))
+    with np.errstate(all="ignore"):
+        values = nodes**2 * screened_basis(nodes[None, :], signed_kappa2(grid)[:, None], r_out)
+    return CubicSpline(nodes, values, axis=1)
+
+
+def _grid(s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
+    grid = np.linspace(s_lo, s_hi, n_grid)
+    return np.union1d(grid, [0.0]) if s_lo < 0 < s_hi else grid
+
+
 @dataclass
 class Problem:
     """Blocks sharing kappa2, wall radius ``r_out`` [lj length], and the amplitude model."""
@@ -109,6 +137,12 @@ class Problem:
     blocks: list[Block]
     r_out: float
     shared_amplitude: bool = False
+
+    def __post_init__(self) -> None:
+        # all blocks' model radii in one array, so each kappa2 is one basis call
+        parts = [(b.x - b.spread, b.x + b.spread) if np.any(b.spread > 0) else (b.x,) for b in self.blocks]
+        self._quad = np.concatenate([q for p in parts for q in p])
+        self._splits = np.cumsum([sum(len(q) for q in p) for p in parts])[:-1]
 
     @property
     def n_data(self) -> int:
@@ -121,8 +155,23 @@ class Problem:
     def chi2_zero(self) -> float:
         return float(sum(float(b.y @ b.y) for b in self.blocks))
 
+    def _whitened(self, raw: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Per-block whitened shell bases from raw model values at ``self._quad``, shape (m, len(quad))."""
+        out = []
+        for blk, part in zip(self.blocks, np.split(raw, self._splits, axis=1)):
+            n = len(blk.x)
+            shell = 0.5 * (part[:, :n] + part[:, n:]) if part.shape[1] == 2 * n else part
+            out.append(blk.whiten(shell))
+        return out
+
+    def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Whitened shell bases of every block, each of shape (m, n_block), for ``kappa2`` of shape (m,)."""
+        with np.errstate(all="ignore"):
+            raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
+        return self._whitened(raw)
+
     def fit(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Profile chi2 and best amplitudes at each ``kappa2``.
+        """Profile chi2 and best amplitudes at each ``kappa2`` (direct basis evaluation).
 
         Returns
         -------
@@ -130,14 +179,27 @@ class Problem:
             chi2 of shape (m,) (inf where not finite) and amplitudes of shape
             (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
         """
-        k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
-        sby = np.empty((len(k2), len(self.blocks)))
+        return self._profile(self.bases(np.atleast_1d(np.asarray(kappa2, dtype=float))))
+
+    def fit_grid(self, s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
+        """Profile chi2 on the global grid (:func:`_grid`); joint fits read the basis from a cached table."""
+        if len(self.blocks) < TABLE_MIN_BLOCKS:
+            return self.fit(signed_kappa2(_grid(s_lo, s_hi, n_grid)))[0]
+        q_min = float(self._quad.min())
+        r_lo = 2.0 ** math.floor(math.log2(q_min)) if q_min > 0 else 1e-3
+        table = _basis_table(float(self.r_out), r_lo, float(s_lo), float(s_hi), int(n_grid))
+        with np.errstate(all="ignore"):
+            raw = table(self._quad) / self._quad**2
+        return self._profile(self._whitened(raw))[0]
+
+    def _profile(self, bases: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        m = bases[0].shape[0]
+        sby = np.empty((m, len(self.blocks)))
         sbb = np.empty_like(sby)
-        for j, blk in enumerate(self.blocks):
-            B = blk.basis(k2, self.r_out)
+        for j, (blk, B) in enumerate(zip(self.blocks, bases)):
             sby[:, j] = B @ blk.y
             sbb[:, j] = np.einsum("ij,ij->i", B, B)
-        chi2 = np.full(len(k2), self.chi2_zero())
+        chi2 = np.full(m, self.chi2_zero())
         with np.errstate(all="ignore"):
             if self.shared_amplitude:
                 ty, tb = sby.sum(axis=1), sbb.sum(axis=1)
@@ -196,10 +258,9 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
     s_lo = -math.sqrt(-lo2) if lo2 < 0 else math.sqrt(lo2)
     s_hi = math.sqrt(hi2) if hi2 > 0 else -math.sqrt(-hi2)
     ds = grid_step / problem.r_out
-    grid = np.linspace(s_lo, s_hi, max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1))
-    if s_lo < 0 < s_hi:
-        grid = np.union1d(grid, [0.0])
-    chi2_grid, _ = problem.fit(signed_kappa2(grid))
+    n_grid = max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1)
+    grid = _grid(s_lo, s_hi, n_grid)
+    chi2_grid = problem.fit_grid(s_lo, s_hi, n_grid)
     chi2_c = problem.chi2_at(0.0)
     i = int(np.argmin(chi2_grid))
     s_best, chi2_best = float(grid[i]), float(chi2_grid[i])
@@ -207,7 +268,7 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
     if a_hi > a_lo:
         opt = optimize.minimize_scalar(lambda s: problem.chi2_at(float(signed_kappa2(s))),
                                        bounds=(a_lo, a_hi), method="bounded",
-                                       options={"xatol": ds * 1e-7})
+                                       options={"xatol": ds * 1e-5})
         if opt.fun < chi2_best:
             s_best, chi2_best = float(opt.x), float(opt.fun)
     if chi2_c <= chi2_best and s_lo <= 0 <= s_hi:
@@ -235,7 +296,7 @@ def kappa_interval(problem: Problem, search: Search, delta_chi2: float
 
     def crossing(s_out: float, s_in: float) -> float:
         try:
-            return float(optimize.brentq(f, s_out, s_in, xtol=search.step * 1e-6))
+            return float(optimize.brentq(f, s_out, s_in, xtol=search.step * 1e-5))
         except (ValueError, RuntimeError):
             return s_in
 
