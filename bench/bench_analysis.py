@@ -9,7 +9,16 @@ workflow writes, at %.17g, into a temporary directory.  Timed on one core
 fits (one ``fit_dataset`` call fits both models), the totals, and the non-affine
 displacement D2min of every sphere (cutoff 2.0 lj length).
 
-Run:  .venv/bin/python bench/bench_analysis.py   (writes bench/results/analysis.json)
+Fit with a full shell covariance: the same profile with a synthetic covariance
+``d_r_cov`` (neighbouring shells correlated by 0.3, ``C_ij = s_i s_j 0.3^|i-j|``)
+fitted by generalised least squares (target: profile + both fits <= 2 s); a
+joint fit of 8 seeds (the profile plus 8 independent draws of correlated noise,
+each seed with its own covariance; target <= 5 s); and the aggregation of 10^4
+result records carrying that covariance into the phase map and the joint-fit
+summary, with the record generator of ``bench_workflow.py`` (target < 10 s,
+< 1 GiB).
+
+Run:  .venv/bin/python bench/bench_analysis.py [--skip-aggregation]   (writes bench/results/analysis.json)
 """
 
 from __future__ import annotations
@@ -19,8 +28,10 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
+import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -29,7 +40,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from kappamap.dump import read_dump, write_dump  # noqa: E402
-from kappamap.fit import fit_dataset  # noqa: E402
+from kappamap.analysis import PROFILE_VARIABLES  # noqa: E402
+from kappamap.cli import json_safe  # noqa: E402
+from kappamap.fit import fit_dataset, fit_joint, profile_input  # noqa: E402
 from kappamap.models import d0_from_amplitude, screened_model  # noqa: E402
 from kappamap.plasticity import non_affine  # noqa: E402
 from kappamap.profile import profile_dataset  # noqa: E402
@@ -91,7 +104,60 @@ def best_of(fn, repeats: int = REPEATS):
     return min(times), out
 
 
-def main() -> dict:
+COV_RHO = 0.3
+JOINT_SEEDS = 8
+
+
+def with_covariance(ds, rho: float = COV_RHO):
+    """The profile with a synthetic shell covariance d_r_cov [lj length^2] (NaN where d_r_sem is)."""
+    sem = ds["d_r_sem"].to_numpy()
+    idx = np.arange(len(sem))
+    cov = np.outer(sem, sem) * rho ** np.abs(idx[:, None] - idx[None, :])
+    return ds.assign(d_r_cov=(("r", "r_"), cov)).assign_coords(r_=ds["r"].to_numpy())
+
+
+def joint_inputs(ds, n_seeds: int, seed: int = 3) -> list:
+    """n_seeds profiles: the profile's d_r plus independent draws of its correlated noise."""
+    rng = np.random.default_rng(seed)
+    base, _ = profile_input(ds)
+    ok = np.isfinite(np.diag(ds["d_r_cov"].to_numpy()))
+    chol = np.linalg.cholesky(ds["d_r_cov"].to_numpy()[np.ix_(ok, ok)])
+    out = []
+    for _ in range(n_seeds):
+        p, _ = profile_input(ds)
+        d = np.array(base.d_r, dtype=float)
+        d[ok] += chol @ rng.standard_normal(int(ok.sum()))
+        p.d_r = d
+        out.append(p)
+    return out
+
+
+def template_record(ds, fit) -> dict:
+    """A result record of the synthetic run, with the profile block the analysis writes (covariance included)."""
+    profile = {name: np.asarray(ds[name].values, dtype=float).tolist() for name in PROFILE_VARIABLES if name in ds}
+    profile.update(r_out=R_OUT, r_in=R_IN, shell_width=1.0)
+    return json_safe({
+        "parameters": {"n_atoms": N, "k_n": 2000.0, "phi": 0.647, "drag_ratio": 0.0035, "seed": 1},
+        "inflation": {"inflation_percent": 10.0, "r_in": R_IN, "contacts_changed": 100.0, "steps": 1000},
+        "pack": {"pressure_wall": 1.0, "contact_number": 6.0}, "derived": {"r_out": R_OUT},
+        "converged": True, "healthy": True, "lammps_version": "bench", "fit": fit.to_dict(), "profile": profile,
+    })
+
+
+def aggregation(template: dict) -> dict:
+    """10^4 records (bench_workflow's generator) with covariances -> phase map and joint-fit summary."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_workflow import aggregation_benchmark
+
+    with tempfile.TemporaryDirectory() as tmp:
+        figures = aggregation_benchmark(Path(tmp), template)
+    record_kib = len(json.dumps(template)) / 1024
+    return {k.replace("aggregate_", "aggregate_cov_"): v for k, v in figures.items()
+            if k not in ("aggregate_target_s", "aggregate_target_mib")} | {
+        "aggregate_cov_record_kib": record_kib, "aggregate_cov_target_s": 10, "aggregate_cov_target_mib": 1024}
+
+
+def main(skip_aggregation: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         before, after = make_dumps(Path(tmp))
         size_mb = (before.stat().st_size + after.stat().st_size) / 1e6
@@ -99,6 +165,11 @@ def main() -> dict:
     t_profile, ds = best_of(lambda: profile_dataset(db, da, r_out=R_OUT))
     t_fit, res = best_of(lambda: fit_dataset(ds))
     t_d2min, nonaffine = best_of(lambda: non_affine(db.positions, da.positions, 2.0))
+    ds_cov = with_covariance(ds)
+    t_fit_cov, res_cov = best_of(lambda: fit_dataset(ds_cov))
+    seeds = joint_inputs(ds_cov, JOINT_SEEDS)
+    t_joint, joint = best_of(lambda: fit_joint(seeds, R_OUT, R_IN))
+    load = os.getloadavg()
     results = {
         "n_atoms": N,
         "dump_megabytes_both": round(size_mb, 1),
@@ -108,6 +179,17 @@ def main() -> dict:
         "total_profile_plus_fits_s": t_profile + t_fit,
         "total_including_read_s": t_read + t_profile + t_fit,
         "target_profile_plus_fits_s": 2.0,
+        "fits_full_covariance_s": t_fit_cov,
+        "total_profile_plus_fits_full_covariance_s": t_profile + t_fit_cov,
+        "kappa_fit_full_covariance": res_cov.kappa,
+        "kappa_interval_full_covariance": [res_cov.kappa_lo, res_cov.kappa_hi],
+        "covariance_rho_neighbours": COV_RHO,
+        "joint_fit_seeds": JOINT_SEEDS,
+        "joint_fit_s": t_joint,
+        "joint_fit_target_s": 5.0,
+        "joint_fit_kappa": joint.kappa,
+        "joint_fit_kappa_interval": [joint.kappa_lo, joint.kappa_hi],
+        "load_average_1_5_15": list(load),
         "d2min_s": t_d2min,
         "d2min_median_neighbours": float(np.median(nonaffine.n_neighbours)),
         "timing": f"best of {REPEATS}, one core (OMP/BLAS threads = 1)",
@@ -125,6 +207,9 @@ def main() -> dict:
         "machine": platform.machine(),
         "processor": platform.processor() or platform.machine(),
     }
+    if not skip_aggregation:
+        results |= aggregation(template_record(ds_cov, res_cov))
+        results["load_average_after_aggregation"] = list(os.getloadavg())
     out_dir = Path(__file__).resolve().parent / "results"
     out_dir.mkdir(exist_ok=True)
     (out_dir / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -134,4 +219,6 @@ def main() -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-aggregation", action="store_true", help="leave out the 10^4-record aggregation")
+    main(parser.parse_args().skip_aggregation)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -99,7 +99,8 @@ class FitResult:
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python dict (floats, ints, bools, str, list, dict); NaN kept as float NaN."""
         out: dict[str, Any] = {}
-        for k, v in asdict(self).items():
+        for f in fields(self):  # shallow: asdict's deep copy costs more than the values
+            k, v = f.name, getattr(self, f.name)
             if isinstance(v, (bool, np.bool_)):
                 out[k] = bool(v)
             elif isinstance(v, (int, np.integer)):

@@ -11,8 +11,9 @@ Search
 The profile chi2 has several local minima once ``kappa r_out > pi``, so it is
 first evaluated on a grid uniform in the signed ``kappa = sign(kappa2)
 sqrt|kappa2|`` with step ``grid_step / r_out`` (default 0.1 rad of phase
-across the system), then refined with ``scipy.optimize.minimize_scalar``
-between the neighbours of the best grid point.  ``kappa2 = 0`` (the classical
+across the system), then refined between the neighbours of the best grid
+point by successive vectorised zooms (each round 9 points in one basis call,
+4x narrower; a final parabola).  ``kappa2 = 0`` (the classical
 model) is on the grid, so ``chi2_screened <= chi2_classical``.  The default
 search range is ``|kappa| <= pi / (2 h)`` with ``h`` the median shell spacing
 (:data:`DEFAULT_KAPPA_MAX_FACTOR` = 0.5 of the Nyquist limit): a wavelength
@@ -32,12 +33,10 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 from scipy.interpolate import CubicSpline
 
 from kappamap.fit.covariance import Whitener
@@ -266,16 +265,76 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
     s_best, chi2_best = float(grid[i]), float(chi2_grid[i])
     a_lo, a_hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     if a_hi > a_lo:
-        opt = optimize.minimize_scalar(lambda s: problem.chi2_at(float(signed_kappa2(s))),
-                                       bounds=(a_lo, a_hi), method="bounded",
-                                       options={"xatol": ds * 1e-5})
-        if opt.fun < chi2_best:
-            s_best, chi2_best = float(opt.x), float(opt.fun)
+        s_opt, chi2_opt = _zoom_minimum(problem, float(a_lo), float(a_hi))
+        if chi2_opt < chi2_best:
+            s_best, chi2_best = s_opt, chi2_opt
     if chi2_c <= chi2_best and s_lo <= 0 <= s_hi:
         s_best, chi2_best = 0.0, chi2_c  # kappa2 = 0 is in the family
     at_bound = bool(s_best <= grid[0] + 1e-3 * ds or s_best >= grid[-1] - 1e-3 * ds)
     return Search(grid=grid, chi2_grid=chi2_grid, s_best=s_best, chi2_best=min(chi2_best, chi2_c),
                   chi2_classical=chi2_c, step=ds, at_bound=at_bound)
+
+
+#: points per evaluation of the vectorised refinement (one basis call each).
+ZOOM_POINTS = 9
+#: rounds of the minimum's refinement (each 4x narrower) and of an interval end's (each 8x narrower).
+ZOOM_ROUNDS_MINIMUM = 7
+ZOOM_ROUNDS_CROSSING = 3
+
+
+def _zoom_minimum(problem: Problem, a: float, b: float) -> tuple[float, float]:
+    """Minimum of the profile chi2 in signed kappa on [a, b] by successive vectorised zooms.
+
+    Every round evaluates :data:`ZOOM_POINTS` points in one basis call and
+    keeps the two intervals around the best one (4x narrower); after
+    :data:`ZOOM_ROUNDS_MINIMUM` rounds (bracket / 4**7) a parabola through the best three points gives
+    the final estimate (kept only if it is better).
+    """
+    s, c = np.array([a]), np.array([np.inf])
+    for _ in range(ZOOM_ROUNDS_MINIMUM):
+        s = np.linspace(a, b, ZOOM_POINTS)
+        c = problem.fit(signed_kappa2(s))[0]
+        i = int(np.argmin(c))
+        a, b = float(s[max(i - 1, 0)]), float(s[min(i + 1, len(s) - 1)])
+    i = int(np.argmin(c))
+    best_s, best_c = float(s[i]), float(c[i])
+    if 0 < i < len(s) - 1 and np.all(np.isfinite(c[i - 1:i + 2])):
+        x0, x1, x2 = s[i - 1:i + 2]
+        y0, y1, y2 = c[i - 1:i + 2]
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        A = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+        B = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
+        if A > 0:
+            xv = float(-B / (2 * A))
+            if x0 <= xv <= x2:
+                cv = problem.chi2_at(float(signed_kappa2(xv)))
+                if cv < best_c:
+                    best_s, best_c = xv, cv
+    return best_s, best_c
+
+
+def _zoom_crossing(problem: Problem, s_out: float, s_in: float, thr: float) -> float:
+    """Where the profile chi2 crosses ``thr`` between ``s_out`` (above) and ``s_in`` (below).
+
+    Vectorised bisection: :data:`ZOOM_POINTS` points per round, the bracket
+    narrows 8x per round (bracket / 8**3); linear interpolation in the last bracket.  Returns
+    ``s_in`` if the bracket does not straddle ``thr``.
+    """
+    a, b = s_out, s_in
+    fa = problem.chi2_at(float(signed_kappa2(a))) - thr
+    if not fa > 0:
+        return s_in
+    for _ in range(ZOOM_ROUNDS_CROSSING):
+        s = np.linspace(a, b, ZOOM_POINTS)
+        f = problem.fit(signed_kappa2(s))[0] - thr
+        below = np.nonzero(f <= 0)[0]
+        if not len(below):
+            return s_in
+        j = int(below[0])  # first point at or below thr, walking inwards from s_out
+        if j == 0:
+            return float(a)
+        a, b, fa, fb = float(s[j - 1]), float(s[j]), float(f[j - 1]), float(f[j])
+    return float(a + (b - a) * fa / (fa - fb)) if fa != fb else float(b)
 
 
 def kappa_interval(problem: Problem, search: Search, delta_chi2: float
@@ -292,13 +351,9 @@ def kappa_interval(problem: Problem, search: Search, delta_chi2: float
     inside = np.nonzero(search.chi2_grid <= thr)[0]
     left_in = min(s_best, float(grid[inside[0]])) if len(inside) else s_best
     right_in = max(s_best, float(grid[inside[-1]])) if len(inside) else s_best
-    f: Callable[[float], float] = lambda s: problem.chi2_at(float(signed_kappa2(s))) - thr  # noqa: E731
 
     def crossing(s_out: float, s_in: float) -> float:
-        try:
-            return float(optimize.brentq(f, s_out, s_in, xtol=search.step * 1e-5))
-        except (ValueError, RuntimeError):
-            return s_in
+        return _zoom_crossing(problem, s_out, s_in, thr)
 
     at_bound = False
     below, above = grid[grid < left_in], grid[grid > right_in]
