@@ -257,3 +257,35 @@ def test_shell_spread_removes_curvature_bias():
     assert centre.chi2_red_screened > 3 * spread.chi2_red_screened
     assert abs(spread.kappa - 0.3) < abs(mean_only.kappa - 0.3)
     assert abs(spread.kappa - 0.3) < 3e-4  # residual 4th-moment bias at this tiny sem
+
+
+def test_acceptance_p_value_uses_the_inflated_errors():
+    """p_classical is computed with the same error scale as the evidence; the stated one is kept."""
+    from scipy.special import chdtrc
+
+    rng = np.random.default_rng(31)
+    y, sem = synthetic(0.0, 2e-4, rng, noise_factor=2.0)
+    res = fit(y, sem)
+    assert res.error_scale > 1.3
+    assert res.p_classical == pytest.approx(chdtrc(res.dof_classical, res.chi2_classical / res.error_scale**2))
+    assert res.p_classical_stated == pytest.approx(chdtrc(res.dof_classical, res.chi2_classical))
+    assert res.p_classical > res.p_classical_stated
+    raw = fit(y, sem, inflate_errors=False)
+    assert raw.error_scale == 1.0 and raw.p_classical == pytest.approx(raw.p_classical_stated)
+
+
+def test_decision_thresholds_are_fit_options():
+    from kappamap.fit import DecisionRule
+
+    rng = np.random.default_rng(32)
+    y, sem = synthetic(0.09, 2e-4, rng)
+    base = fit(y, sem)
+    assert base.response == "anomalous"
+    assert base.decision_rule["delta_bic_anomalous"] == DELTA_BIC_ANOMALOUS
+    strict = fit(y, sem, delta_bic_anomalous=base.delta_bic + 1.0)
+    assert strict.response == "undetermined" and "not strong" in strict.reason
+    assert strict.decision_rule["delta_bic_anomalous"] == base.delta_bic + 1.0
+    ruled = fit(y, sem, rule=DecisionRule(min_signal_snr=1e9))
+    assert ruled.response == "undetermined" and "signal" in ruled.reason
+    with pytest.raises(TypeError, match="unknown fit options"):
+        fit(y, sem, delta_bic_anomaluos=3.0)
