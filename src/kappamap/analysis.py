@@ -14,7 +14,7 @@ from .plots import plot_run
 from .profile import profile_dataset, write_profile
 from .sweep import PACK_KEYS
 
-PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
+PROFILE_VARIABLES = ("r", "r_mean", "r_std", "d_r", "d_r_sem", "count", "d_r_cov")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
 
 
