@@ -245,3 +245,46 @@ def _censored_crossing(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi: 
     if x_star < x_lo:
         return -math.inf
     return x_star
+
+
+CURVE_DIMS = ("n_atoms", "k_n", "drag_ratio", "inflation")
+"""A crossover curve: every sweep coordinate but the packing fraction (which sets P/k_n) and the seed."""
+
+CROSSOVER_ATTRS: dict[str, tuple[str, str]] = {
+    "p_star": ("dimensionless", "crossover pressure P*/k_n: fitted anomalous fraction crosses one half"),
+    "p_star_lo": ("dimensionless", "lower end of the bootstrap interval of P*/k_n (NaN: open)"),
+    "p_star_hi": ("dimensionless", "upper end of the bootstrap interval of P*/k_n (NaN: open)"),
+    "p_star_slope": ("dimensionless", "logistic slope: change of the log-odds of anomalous per decade of P/k_n"),
+    "p_star_runs": ("dimensionless", "runs in the crossover fit"),
+    "p_star_points": ("dimensionless", "pressure points (packing fractions) in the crossover fit"),
+    "p_star_outside_fraction": ("dimensionless", "fraction of bootstrap replicas without a crossover inside the data"),
+}
+
+
+def crossover_table(pressure: ArrayLike, anomalous: ArrayLike, curve: list[tuple], point: list[tuple],
+                    **options: Any) -> list[tuple[tuple, CrossoverResult]]:
+    """:func:`crossover_pressure` of every curve.
+
+    Parameters
+    ----------
+    pressure, anomalous : array_like, shape (n_runs,)
+        ``P/k_n`` of each run's packing and whether the run is anomalous.
+    curve : list of tuple, length n_runs
+        The curve each run belongs to (e.g. its :data:`CURVE_DIMS` values).
+    point : list of tuple, length n_runs
+        The parameter point of each run within its curve (runs at a point differ by seed).
+    **options
+        Passed to :func:`crossover_pressure`.
+
+    Returns
+    -------
+    list of (curve, CrossoverResult), sorted by curve.
+    """
+    p = np.asarray(pressure, dtype=float)
+    y = np.asarray(anomalous, dtype=bool)
+    out = []
+    for key in sorted(set(curve)):
+        rows = [i for i, c in enumerate(curve) if c == key]
+        labels = np.array([hash(point[i]) for i in rows])
+        out.append((key, crossover_pressure(p[rows], y[rows], labels, **options)))
+    return out

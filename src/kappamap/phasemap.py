@@ -17,6 +17,7 @@ import pandas as pd
 import xarray as xr
 
 from . import __version__
+from .crossover import CROSSOVER_ATTRS, CURVE_DIMS, crossover_table
 from .fit import RESPONSES, fit_joint, profile_input
 from .fit.classify import DecisionRule
 
@@ -411,6 +412,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
             **{_fraction_name(name): responses.count(name) / len(members) for name in RESPONSES},
             converged_fraction=float(np.mean([bool(m.get("converged")) for m in members])),
             pressure=_seed_mean(members, ("pack", "pressure_wall")),
+            pressure_over_k_n=float(np.mean([_pressure_over_k_n(m) for m in members])),
+            excess_contact_number=_seed_mean(members, ("pack", "excess_contact_number")),
             contact_number=_seed_mean(members, ("pack", "contact_number")),
             contacts_changed=_seed_mean(members, ("inflation", "contacts_changed")),
             contact_damping_ratio_typical=_seed_mean(members, ("derived", "contact_damping_ratio_typical")),
@@ -442,6 +445,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         "n_seeds": ("dimensionless", "seeds of the point"),
         "converged_fraction": ("dimensionless", "fraction of seeds whose relaxations converged"),
         "pressure": ("lj pressure", "seed mean of the wall pressure before inflation"),
+        "pressure_over_k_n": ("dimensionless", "seed mean of the wall pressure over k_n before inflation"),
+        "excess_contact_number": ("dimensionless", "seed mean of Z - 6, Z without rattlers (packing)"),
         "contact_number": ("dimensionless", "seed mean of the contact number (no rattlers)"),
         "contacts_changed": ("dimensionless", "seed mean of contacts broken plus made"),
         "contact_damping_ratio_typical": ("dimensionless", "seed mean of the contact damping ratio at the mean "
@@ -456,6 +461,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
+    ds = xr.merge([ds, build_crossover(records)])
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
@@ -466,6 +472,50 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                            f"means with at least {min_seeds_scatter} seeds, else the pooled within-shell standard "
                            f"error; the joint fit does not use them"),
     )
+    return ds
+
+
+def _pressure_over_k_n(record: Mapping[str, Any]) -> float:
+    """P/k_n of a run's packing (records made before it was stored: wall pressure / k_n)."""
+    value = _get(record, ("pack", "pressure_over_k_n"))
+    if value is None or not np.isfinite(value):
+        value = record["pack"]["pressure_wall"] / record["parameters"]["k_n"]
+    return float(value)
+
+
+def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boot: int = 1000) -> xr.Dataset:
+    """The crossover pressure P*/k_n of every curve (fixed N, k_n, drag ratio, inflation).
+
+    Each run counts as anomalous or not by its own classification; the curve runs
+    over the packing fractions, which set P/k_n (see :mod:`kappamap.crossover`).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions :data:`kappamap.crossover.CURVE_DIMS`; ``p_star``,
+        ``p_star_lo``, ``p_star_hi`` (bootstrap interval at ``level``), the
+        slope, the counts, and ``p_star_reason`` (why a value is NaN or open).
+    """
+    pressure, anomalous, curve, point = [], [], [], []
+    for record in records:
+        c = _coordinates(record)
+        pressure.append(_pressure_over_k_n(record))
+        anomalous.append(_get(record, ("fit", "response")) == "anomalous")
+        curve.append(tuple(c[k] for k in CURVE_DIMS))
+        point.append(tuple(c[k] for k in ENSEMBLE_DIMS))
+    rows = []
+    for key, result in crossover_table(pressure, anomalous, curve, point, level=level, n_boot=n_boot):
+        rows.append({**dict(zip(CURVE_DIMS, key)), "p_star": result.p_star, "p_star_lo": result.p_star_lo,
+                     "p_star_hi": result.p_star_hi, "p_star_slope": result.slope,
+                     "p_star_runs": result.n_runs, "p_star_points": result.n_points,
+                     "p_star_outside_fraction": result.outside_fraction, "p_star_reason": result.reason})
+    ds = xr.Dataset.from_dataframe(pd.DataFrame(rows).set_index(list(CURVE_DIMS)))
+    for name, (units, long_name) in CROSSOVER_ATTRS.items():
+        ds[name].attrs.update(units=units, long_name=long_name)
+    for name in ("p_star_lo", "p_star_hi"):
+        ds[name].attrs["confidence_level"] = level
+    ds["p_star_reason"] = ds["p_star_reason"].fillna("").astype(str)
+    ds["p_star_reason"].attrs.update(long_name="why P*/k_n is NaN or its interval open")
     return ds
 
 

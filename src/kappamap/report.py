@@ -302,3 +302,73 @@ LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities 
 {gallery_html(gallery or [])}
 </body></html>
 """
+
+
+def crossover_figure(summary: xr.Dataset) -> Figure:
+    """The crossover along the pressure: kappa, evidence and anomalous fraction against P/k_n.
+
+    One curve per (N, k_n, drag ratio, inflation): k_n sets the contact damping
+    ratio (given in the legend), the packing fraction sets P/k_n.  Panels: the
+    joint-fit kappa [1/lj length] with its profile-likelihood interval, marker
+    colour the class; the joint-fit delta BIC; the fraction of seeds classified
+    anomalous with the fitted logistic curve and the crossover P*/k_n (band: its
+    bootstrap interval; an arrow marks an open end).
+    """
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    ax_kappa, ax_bic, ax_frac = fig.subplots(1, 3, sharex=True)
+    frame = summary.to_dataframe().reset_index() if "pressure_over_k_n" in summary else None
+    if frame is None or not np.isfinite(frame["pressure_over_k_n"]).any():
+        for ax in (ax_kappa, ax_bic, ax_frac):
+            ax.text(0.5, 0.5, "P/k_n not recorded", ha="center", va="center", transform=ax.transAxes)
+        return fig
+    frame = frame[np.isfinite(frame["n_seeds"]) & np.isfinite(frame["pressure_over_k_n"])]
+    curves = frame.groupby(["n_atoms", "k_n", "drag_ratio", "inflation"], sort=True)
+    markers = "osD^v<>p"
+    for index, (key, rows) in enumerate(curves):
+        n_atoms, k_n, drag, infl = key
+        rows = rows.drop_duplicates("phi").sort_values("pressure_over_k_n")
+        zeta = rows["contact_damping_ratio_typical"].mean() if "contact_damping_ratio_typical" in rows else np.nan
+        label = (f"N {int(n_atoms)}, k_n {k_n:g} (zeta_n {zeta:.2g}), +{infl:g} %"
+                 + (f", drag {drag:g}" if len(summary.drag_ratio) > 1 else ""))
+        x = rows["pressure_over_k_n"].to_numpy()
+        marker = markers[index % len(markers)]
+        line = ax_kappa.plot(x, rows["kappa"], "-", lw=0.8, alpha=0.6, label=label)[0]
+        colour = line.get_color()
+        for _, row in rows.iterrows():
+            code = int(row["response"]) if np.isfinite(row["response"]) else 2
+            lo, hi = row["kappa"] - row["kappa_lo"], row["kappa_hi"] - row["kappa"]
+            ax_kappa.errorbar(row["pressure_over_k_n"], row["kappa"], yerr=[[max(lo, 0.0)], [max(hi, 0.0)]],
+                              fmt=marker, ms=6, mfc=RESPONSE_COLOURS.get(code, "0.6"), mec=colour, ecolor=colour,
+                              capsize=2)
+        ax_bic.plot(x, rows["delta_bic"], marker + "-", color=colour, ms=5, lw=0.8)
+        ax_frac.plot(x, rows["anomalous_fraction"], marker, color=colour, ms=6)
+        star = summary.sel(n_atoms=n_atoms, k_n=k_n, drag_ratio=drag, inflation=infl)
+        p_star, slope = float(star.p_star), float(star.p_star_slope)
+        if np.isfinite(p_star):
+            grid = np.logspace(np.log10(x.min()), np.log10(x.max()), 200)
+            ax_frac.plot(grid, 1.0 / (1.0 + np.exp(-slope * (np.log10(grid) - np.log10(p_star)))), "-",
+                         color=colour, lw=1)
+            ax_frac.axvline(p_star, color=colour, ls="--", lw=0.8)
+            lo, hi = float(star.p_star_lo), float(star.p_star_hi)
+            ax_frac.axvspan(lo if np.isfinite(lo) else x.min(), hi if np.isfinite(hi) else x.max(),
+                            color=colour, alpha=0.12)
+    threshold = DELTA_BIC_ANOMALOUS
+    ax_bic.axhline(threshold, color="tab:red", ls=":", lw=1, label=f"anomalous above {threshold:g}")
+    ax_bic.axhline(DELTA_BIC_QUASI_ELASTIC, color="tab:blue", ls=":", lw=1,
+                   label=f"quasi-elastic below {DELTA_BIC_QUASI_ELASTIC:g}")
+    ax_frac.axhline(0.5, color="k", lw=0.5)
+    for ax in (ax_kappa, ax_bic, ax_frac):
+        ax.set_xscale("log")
+        ax.set_xlabel("P / k_n [dimensionless]")
+    ax_kappa.set_ylabel("kappa of the joint fit [1 / lj length]")
+    ax_bic.set_ylabel("delta BIC of the joint fit [dimensionless]")
+    ax_frac.set_ylabel("fraction of seeds anomalous [dimensionless]")
+    ax_frac.set_ylim(-0.05, 1.05)
+    ax_kappa.legend(fontsize=7)
+    ax_bic.legend(fontsize=7)
+    handles = [ax_kappa.plot([], [], "o", mfc=c, mec="k", ls="")[0] for c in RESPONSE_COLOURS.values()]
+    ax_frac.legend(handles, [RESPONSE_NAMES[c] for c in RESPONSE_COLOURS], fontsize=7, title="marker fill: class",
+                   title_fontsize=7, loc="center right")
+    fig.suptitle("Crossover along the pressure: dashed line and band = P*/k_n where the fitted anomalous "
+                 "fraction crosses one half, with its bootstrap interval over seeds")
+    return fig
