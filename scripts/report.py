@@ -7,6 +7,7 @@ import xarray as xr
 from kappamap.logs import log_to_file
 from kappamap.report import (
     CLASSIFICATION_RULE,
+    crossover_figure,
     ensemble_profiles_figure,
     html_report,
     kappa_scatter_figure,
@@ -20,7 +21,8 @@ log = log_to_file(sm.log[0], "kappamap.report")
 with xr.open_dataset(sm.input.phase_map) as phase_map, xr.open_dataset(sm.input.summary) as summary:
     # each run's figure sits in its run directory, which the phase map records
     gallery = run_gallery(phase_map, Path(sm.output.html).parent)
-    figures = {sm.output.figure: phase_map_figure(summary),
+    figures = {sm.output.crossover: crossover_figure(summary),
+               sm.output.figure: phase_map_figure(summary),
                sm.output.ensembles: ensemble_profiles_figure(summary),
                sm.output.scatter: kappa_scatter_figure(phase_map, summary)}
     for (png, fig), pdf in zip(figures.items(), sm.output.pdfs):

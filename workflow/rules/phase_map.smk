@@ -42,7 +42,13 @@ rule report:
             category="Phase map",
             caption="../report/kappa_scatter.rst",
         ),
+        crossover=report(
+            "results/crossover.png",
+            category="Phase map",
+            caption="../report/crossover.rst",
+        ),
         pdfs=[
+            "results/crossover.pdf",
             "results/phase_map.pdf",
             "results/ensemble_profiles.pdf",
             "results/kappa_scatter.pdf",
