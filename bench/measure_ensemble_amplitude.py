@@ -2,10 +2,11 @@
 
 Synthetic part: 4 seeds with correlated shell noise (C_ij = s_i s_j 0.3^|i-j|,
 s = 2e-3 / r lj length, 24 unit shells, r_out = 25) around a screened truth
-(kappa = 0.5 per lj length) whose amplitude scatters from seed to seed by a
+(kappa = 0.5 per lj length) or a classical one (kappa = 0) whose amplitude scatters from seed to seed by a
 relative standard deviation ``amp_scatter`` (0, 0.1, 0.3).  For both
 amplitude models: coverage of the kappa interval [kappa_lo, kappa_hi], median
-kappa bias, median chi2 per degree of freedom.
+kappa bias, median chi2 per degree of freedom, rate of "anomalous" (false
+for the classical truth).
 
 Real part: the result records under a directory (``--records``, e.g. a sweep's
 ``results/runs``), grouped by parameter point; for every point with at least
@@ -50,7 +51,14 @@ def _shell_moments(kappa2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def synthetic(draws: int, n_seeds: int = 4, seed: int = 1) -> list[dict]:
-    mean, r_mean, r_std = _shell_moments(KAPPA**2)
+    rows = []
+    for kappa in (0.0, KAPPA):
+        rows += _synthetic_case(kappa, draws, n_seeds, seed)
+    return rows
+
+
+def _synthetic_case(kappa: float, draws: int, n_seeds: int, seed: int) -> list[dict]:
+    mean, r_mean, r_std = _shell_moments(kappa**2)
     sem = 2e-3 / r_mean
     idx = np.arange(len(sem))
     cov = np.outer(sem, sem) * 0.3 ** np.abs(idx[:, None] - idx[None, :])
@@ -65,12 +73,12 @@ def synthetic(draws: int, n_seeds: int = 4, seed: int = 1) -> list[dict]:
                                      d_r_sem=sem, cov=cov, r_spread=r_std) for _ in range(n_seeds)]
             for model, shared in (("per-seed", False), ("shared", True)):
                 f = fit_joint(profiles, R_OUT, R_IN, shared_amplitude=shared)
-                stats[model].append((f.kappa_lo <= KAPPA <= f.kappa_hi, f.kappa - KAPPA, f.chi2_red_screened,
+                stats[model].append((f.kappa_lo <= kappa <= f.kappa_hi, f.kappa - kappa, f.chi2_red_screened,
                                      f.response == "anomalous"))
         for model, values in stats.items():
             v = np.array(values, dtype=float)
             rows.append({"amp_scatter": scatter, "amplitude_model": model, "draws": draws, "n_seeds": n_seeds,
-                         "kappa_true": KAPPA, "coverage": float(v[:, 0].mean()),
+                         "kappa_true": kappa, "coverage": float(v[:, 0].mean()),
                          "median_kappa_bias": float(np.median(v[:, 1])),
                          "median_chi2_red": float(np.median(v[:, 2])), "anomalous_rate": float(v[:, 3].mean())})
     return rows
@@ -123,11 +131,14 @@ def real(records_dir: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--records", type=Path, default=None, help="directory searched for result.json")
-    parser.add_argument("--draws", type=int, default=200, help="synthetic draws per case")
+    parser.add_argument("--draws", type=int, default=200,
+                        help="synthetic draws per case (0: keep the synthetic part of the output file)")
     parser.add_argument("--output", type=Path,
                         default=Path(__file__).resolve().parent / "results" / "ensemble_amplitude.json")
     args = parser.parse_args()
-    out = {"load_average_1_5_15": list(os.getloadavg()), "synthetic": synthetic(args.draws)}
+    out: dict = {"load_average_1_5_15": list(os.getloadavg())}
+    previous = json.loads(args.output.read_text()) if args.output.exists() else {}
+    out["synthetic"] = synthetic(args.draws) if args.draws > 0 else previous.get("synthetic", [])
     for row in out["synthetic"]:
         print(json.dumps(row))
     if args.records is not None:

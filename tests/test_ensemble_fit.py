@@ -195,3 +195,12 @@ def test_tabulated_grid_equals_direct_evaluation(monkeypatch):
     ref = fit_joint(profiles, R_OUT, R_IN)
     for key in ("kappa2", "kappa_lo", "kappa_hi", "delta_bic", "chi2_screened"):
         assert getattr(tab, key) == pytest.approx(getattr(ref, key), rel=1e-6), key
+
+
+def test_old_records_with_negative_kappa2_count_as_fast_decay():
+    from kappamap.phasemap import record_response
+
+    assert record_response({"fit": {"response": "anomalous", "kappa2": -0.3}}) == "fast-decay"
+    assert record_response({"fit": {"response": "anomalous", "kappa2": 0.3}}) == "anomalous"
+    assert record_response({"fit": {"response": "quasi-elastic", "kappa2": -0.01}}) == "quasi-elastic"
+    assert record_response({"fit": {}}) == "undetermined"

@@ -130,6 +130,20 @@ def _coordinates(record: Mapping[str, Any]) -> dict[str, Any]:
     return coords
 
 
+def record_response(record: Mapping[str, Any]) -> str:
+    """The class of a run's own fit.
+
+    Records written before the fast-decay class existed called every strong
+    kappa2 != 0 "anomalous"; with kappa2 < 0 that is "fast-decay" under the
+    same thresholds, so it is read as such.
+    """
+    response = _get(record, ("fit", "response"))
+    kappa2 = _get(record, ("fit", "kappa2"))
+    if response == "anomalous" and kappa2 is not None and float(kappa2) < 0:
+        return "fast-decay"
+    return response if response in RESPONSE_CODES else "undetermined"
+
+
 def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
     """One flat row of the phase map from a run's result record."""
     row = _coordinates(record)
@@ -139,7 +153,7 @@ def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
     for name, path in FLAGS.items():
         value = _get(record, path)
         row[name] = FILL_INT if value is None else int(bool(value))
-    response = _get(record, ("fit", "response"))
+    response = record_response(record)
     row["response"] = RESPONSE_CODES.get(response, RESPONSE_CODES["undetermined"])
     row["fit_covariance"] = COVARIANCE_CODES.get(_get(record, ("fit", "covariance")), COVARIANCE_CODES["diagonal"])
     row["lammps_version"] = record.get("lammps_version", "unknown")
@@ -395,7 +409,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     for key, members in sorted(groups.items()):
         ens = _display_profile([m["profile"] for m in members], min_seeds_scatter)
         fit = fit_point(members, fit_options, shared_amplitude=shared_amplitude)
-        responses = [_get(m, ("fit", "response")) for m in members]
+        responses = [record_response(m) for m in members]
         row = dict(zip(ENSEMBLE_DIMS, key))
         row.update({name: fit[name] for name in ENSEMBLE_FIT_FIELDS})
         row.update(

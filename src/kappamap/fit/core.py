@@ -443,4 +443,5 @@ def fit_dataset(ds: xr.Dataset, *, radius: str = "r_mean", use_cov: bool = True,
     res = fit_joint([profile], float(ds.attrs["r_out"]), float(ds.attrs.get("r_in", math.nan)),
                     **options)
     res.notes = "; ".join(filter(None, [note, res.notes]))
+    res.error_model = str(ds.attrs.get("error_model", ""))
     return res

@@ -31,7 +31,8 @@ class FitResult:
     ``covariance`` says which errors were used: ``"full"`` (generalised least
     squares with the shell covariance) or ``"diagonal"`` (``d_r_sem`` only);
     ``cov_regularisation`` says what was done to the covariance to make it
-    invertible (empty: nothing).  ``n_seeds`` is 1 for a single run
+    invertible (empty: nothing); ``error_model`` is the profile's
+    ``error_model`` attribute when the fit read a profile dataset.  ``n_seeds`` is 1 for a single run
     (``n_seeds_used`` of them had enough usable shells);
     ``amplitude_model`` is ``"per-seed"`` or ``"shared"`` for a joint fit.
     ``reason`` says why a result is undetermined (empty otherwise); ``notes``
@@ -85,6 +86,7 @@ class FitResult:
     amplitude_model: str = "per-seed"
     covariance: str = "diagonal"
     cov_regularisation: str = ""
+    error_model: str = ""
     r_min_fit: float = _NAN
     r_max_fit: float = _NAN
     r_in: float = _NAN
