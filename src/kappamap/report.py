@@ -128,7 +128,8 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
         r_out = float(sub.r_out)
         a_c, a_s, k2 = float(sub.amplitude_classical), float(sub.amplitude), float(sub.kappa2)
         name = RESPONSE_NAMES.get(int(sub.response), "?")
-        label = ", ".join(f"{k} {v:g}" for k, v in point.items())
+        label = (f"N {int(point['n_atoms'])}, k_n {point['k_n']:g}, phi {point['phi']:g}, "
+                 f"drag {point['drag_ratio']:g}, +{point['inflation']:g} %")
         ok = np.isfinite(d) & np.isfinite(r) & (r > 0) & (r < r_out)
         if "r_min_fit" in sub and np.isfinite(float(sub.r_min_fit)):  # the fitted shells only
             ok &= (r >= float(sub.r_min_fit) - 1e-9) & (r <= float(sub.r_max_fit) + 1e-9)
@@ -153,8 +154,8 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
             ax.set_xlim(0, r_out * 1.02 if np.isfinite(r_out) else None)
         ax_ratio.set_ylabel("d_r / d_classical [dimensionless]", fontsize=8)
         ax_res.set_ylabel("(d_r - model) / s.e.m. [dimensionless]", fontsize=8)
-        ax_ratio.set_title(f"{label}: {name}, dBIC = {float(sub.delta_bic):.1f}", fontsize=8)
-        ax_res.set_title(f"residuals, {int(sub.n_seeds)} seeds", fontsize=8)
+        ax_ratio.set_title(f"{label}: {name}, dBIC = {float(sub.delta_bic):.1f}", fontsize=7, loc="left")
+        ax_res.set_title(f"residuals ({int(sub.n_seeds)} seeds)", fontsize=7, loc="right")
         ax_ratio.legend(fontsize=6)
     return fig
 
