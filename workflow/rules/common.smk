@@ -6,7 +6,13 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
 from kappamap.files import InputError
-from kappamap.sweep import PACK_KEYS, normalise_protocol, protocol_id, read_extra_points, run_table
+from kappamap.sweep import (
+    PACK_KEYS,
+    normalise_protocol,
+    protocol_id,
+    read_extra_points,
+    run_table,
+)
 from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 
 min_version("9.0")
@@ -25,7 +31,7 @@ except InputError as error:
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
 # one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
 RUN_ROOT = f"results/runs/protocol~{protocol_id(config['simulation'])}"
-POINT = "/".join(f"{key}~[^/]+" for key in PACK_KEYS)  # n_atoms~.../k_n~.../seed~...
+POINT = "~[^/]+/".join(PACK_KEYS) + "~[^/]+"  # n_atoms~[^/]+/k_n~[^/]+/.../seed~[^/]+
 
 
 wildcard_constraints:
