@@ -2,8 +2,8 @@
 
 Runs in CI (CI=true) or with KAPPAMAP_TEST_SLURM=1; there a cluster that cannot
 start fails the test. Elsewhere it is skipped, because starting the cluster
-installs Debian packages as root. A cluster the test session started is stopped
-at the end of the session (see the ``cluster`` fixture for why not earlier).
+installs Debian packages as root. The cluster stays up after the test (see the
+``cluster`` fixture for why).
 """
 
 from __future__ import annotations
@@ -25,25 +25,17 @@ pytestmark = pytest.mark.slurm
 WANTED = os.environ.get("CI", "").lower() == "true" or os.environ.get("KAPPAMAP_TEST_SLURM") == "1"
 
 
-def cluster_is_up() -> bool:
-    if shutil.which("sinfo") is None:
-        return False
-    probe = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True, timeout=30)
-    return probe.returncode == 0 and "idle" in probe.stdout
-
-
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def cluster():
-    """The test cluster; one this session started is stopped when the session ends.
+    """The test cluster, started if needed and deliberately left running afterwards.
 
-    Session scope, not module scope: once the cluster is stopped, the installed
-    ``scontrol`` makes the SLURM plugin wait about 9 s on import, i.e. in every
-    later ``snakemake`` call, so stopping it right after this module would slow
-    every workflow test that follows. A cluster that was already up is left up.
+    Stopping it would not restore the machine: ``scontrol`` stays installed, and
+    the SLURM executor plugin then waits about 9 s for a controller on import, that
+    is in every later ``snakemake`` call, local ones included. A running idle
+    cluster costs nothing of the kind; ``tests/slurm/stop-cluster.sh`` stops it.
     """
     if not WANTED:
         pytest.skip("SLURM test cluster not requested (set KAPPAMAP_TEST_SLURM=1; CI always runs it)")
-    was_up = cluster_is_up()
     start = subprocess.run(["bash", str(REPO / "tests" / "slurm" / "start-cluster.sh")], capture_output=True,
                            text=True, timeout=900)
     assert start.returncode == 0, f"SLURM test cluster did not start:\n{start.stdout}\n{start.stderr}"
@@ -51,10 +43,7 @@ def cluster():
     # when the test was asked for, a missing plugin is an error, not a skip
     import snakemake_executor_plugin_slurm  # noqa: F401
 
-    yield True
-    if not was_up:
-        subprocess.run(["bash", str(REPO / "tests" / "slurm" / "stop-cluster.sh")], capture_output=True,
-                       text=True, timeout=300)
+    return True
 
 
 def test_tiny_sweep_runs_through_slurm_with_mpi(cluster, tmp_path, tiny_sweep):
