@@ -222,7 +222,13 @@ def test_a_deleted_per_run_output_is_rebuilt(tiny_sweep, tmp_path):
         (run / "result.json").write_bytes((saved / "result.json").read_bytes())
         assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {
             "analyse": 1, "phase_map": 1, "report": 1}
+        # without a phase map, a figure no job needs is still rebuilt
+        (tiny_sweep / "results" / "phase_map.nc").rename(saved / "phase_map.nc")
+        assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {
+            "analyse": 1, "phase_map": 1, "report": 1}
     finally:
+        if (saved / "phase_map.nc").exists():
+            (saved / "phase_map.nc").rename(tiny_sweep / "results" / "phase_map.nc")
         for name in names:
             shutil.copy2(saved / name, run / name)
     assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}

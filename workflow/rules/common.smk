@@ -1,5 +1,6 @@
 # Shared helpers: config validation, the sweep table and per-point parameters.
 import json
+import os
 from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
@@ -140,24 +141,36 @@ def write_partial_phase_map():
 
 
 def missing_run_outputs(wildcards):
-    """Per-run files that are missing although the phase map exists.
+    """Per-run files that are missing where Snakemake would not rebuild them.
 
     Snakemake does not rerun a job for a missing output when everything
     downstream of it is up to date (a deleted result.json would stay deleted
-    and the map stale); naming these files as targets rebuilds them, and then
-    the phase map.  Without a phase map every run is built anyway.
+    and the map stale), nor for a missing output that no job needs (a deleted
+    profile.png); naming these files as targets rebuilds them, and then the
+    phase map.  Without a phase map, runs whose directory does not exist yet
+    are built through the phase map's inputs, so only started runs are checked
+    (a fresh sweep adds no targets to the DAG).
     """
-    if not (WORKDIR / "results" / "phase_map.nc").exists():
-        return []
-    templates = [*rules.pack.output, *rules.inflate.output, *rules.analyse.output]
-    missing = []
-    for run_id, row in RUNS.iterrows():
-        inflation = run_id.rsplit("inflation~", 1)[1]
-        for template in templates:
-            path = template.format(point=row.pack_id, inflation=inflation)
-            if not (WORKDIR / path).exists():
-                missing.append(path)
-    return missing
+    every_run = (WORKDIR / "results" / "phase_map.nc").exists()
+    # plain strings and os.path: this runs over every run of the sweep
+    root = f"{WORKDIR}/"
+    candidates = []
+    groups = [(rules.pack.output, [{"point": p} for p in PACKS.index])]
+    groups.append(
+        (
+            [*rules.inflate.output, *rules.analyse.output],
+            [
+                {"point": p, "inflation": r[r.rindex("~") + 1 :]}
+                for r, p in zip(RUNS.index, RUNS["pack_id"])
+            ],
+        )
+    )
+    for templates, keys in groups:
+        for values in keys:
+            paths = [t.format(**values) for t in templates]
+            if every_run or os.path.isdir(root + os.path.dirname(paths[0])):
+                candidates += paths
+    return [path for path in candidates if not os.path.exists(root + path)]
 
 
 def claim():
