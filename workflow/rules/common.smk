@@ -1,6 +1,7 @@
 # Shared helpers: config validation, the sweep table and per-point parameters.
 import json
 from dataclasses import asdict
+import os
 from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
@@ -8,7 +9,13 @@ from snakemake.utils import min_version, validate
 
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
-from kappamap.sweep import PACK_KEYS, normalise_protocol, protocol_id, read_extra_points, run_table
+from kappamap.sweep import (
+    PACK_KEYS,
+    normalise_protocol,
+    protocol_id,
+    read_extra_points,
+    run_table,
+)
 from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 
 min_version("9.0")
@@ -27,7 +34,7 @@ except InputError as error:
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
 # one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
 RUN_ROOT = f"results/runs/protocol~{protocol_id(config['simulation'])}"
-POINT = "/".join(f"{key}~[^/]+" for key in PACK_KEYS)  # n_atoms~.../k_n~.../seed~...
+POINT = "~[^/]+/".join(PACK_KEYS) + "~[^/]+"  # n_atoms~[^/]+/k_n~[^/]+/.../seed~[^/]+
 
 
 wildcard_constraints:
@@ -120,24 +127,36 @@ def write_partial_phase_map():
 
 
 def missing_run_outputs(wildcards):
-    """Per-run files that are missing although the phase map exists.
+    """Per-run files that are missing where Snakemake would not rebuild them.
 
     Snakemake does not rerun a job for a missing output when everything
     downstream of it is up to date (a deleted result.json would stay deleted
-    and the map stale); naming these files as targets rebuilds them, and then
-    the phase map.  Without a phase map every run is built anyway.
+    and the map stale), nor for a missing output that no job needs (a deleted
+    profile.png); naming these files as targets rebuilds them, and then the
+    phase map.  Without a phase map, runs whose directory does not exist yet
+    are built through the phase map's inputs, so only started runs are checked
+    (a fresh sweep adds no targets to the DAG).
     """
-    if not (WORKDIR / "results" / "phase_map.nc").exists():
-        return []
-    templates = [*rules.pack.output, *rules.inflate.output, *rules.analyse.output]
-    missing = []
-    for run_id, row in RUNS.iterrows():
-        inflation = run_id.rsplit("inflation~", 1)[1]
-        for template in templates:
-            path = template.format(point=row.pack_id, inflation=inflation)
-            if not (WORKDIR / path).exists():
-                missing.append(path)
-    return missing
+    every_run = (WORKDIR / "results" / "phase_map.nc").exists()
+    # plain strings and os.path: this runs over every run of the sweep
+    root = f"{WORKDIR}/"
+    candidates = []
+    groups = [(rules.pack.output, [{"point": p} for p in PACKS.index])]
+    groups.append(
+        (
+            [*rules.inflate.output, *rules.analyse.output],
+            [
+                {"point": p, "inflation": r[r.rindex("~") + 1 :]}
+                for r, p in zip(RUNS.index, RUNS["pack_id"])
+            ],
+        )
+    )
+    for templates, keys in groups:
+        for values in keys:
+            paths = [t.format(**values) for t in templates]
+            if every_run or os.path.isdir(root + os.path.dirname(paths[0])):
+                candidates += paths
+    return [path for path in candidates if not os.path.exists(root + path)]
 
 
 def claim():
