@@ -85,11 +85,11 @@ def brute_force(pos, disp, centre, width, r_out):
 @pytest.mark.parametrize("width", [1.0, 0.7])
 def test_shell_average_equals_brute_force(tmp_path, width):
     before, after, t = make_pair(tmp_path, seed=1)
-    ds = profile_dataset(before, after, shell_width=width, r_out=R_BOX)
+    ds = profile_dataset(before, after, shell_width=width, r_out=R_BOX, wall_exclusion=0.0)
     mean, sem, cnt, rmean = brute_force(t["pos"], t["disp"], CENTRE, width, R_BOX)
     np.testing.assert_array_equal(ds["count"].to_numpy(), cnt)
     np.testing.assert_allclose(ds["d_r"].to_numpy(), mean, rtol=1e-10, atol=1e-15)
-    np.testing.assert_allclose(ds["d_r_sem"].to_numpy(), sem, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(ds["d_r_sem_independent"].to_numpy(), sem, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(ds["r_mean"].to_numpy(), rmean, rtol=1e-12)
     assert ds["count"].sum() == len(t["pos"]) - 1  # centre excluded, all inside r_out
     np.testing.assert_allclose(ds["r"].to_numpy(), width * (np.arange(len(cnt)) + 0.5))

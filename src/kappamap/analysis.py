@@ -11,9 +11,9 @@ from .dump import read_dump
 from .fit import fit_dataset
 from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
-from .profile import profile_dataset, write_profile
+from .profile import DEFAULT_WALL_EXCLUSION, profile_dataset, write_profile
 
-PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "count")
+PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "d_r_sem_independent", "count")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
 
 
@@ -35,7 +35,8 @@ def run_title(record: dict[str, Any]) -> str:
 def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, profile_path: str | Path,
                 figure_path: str | Path, shell_width: float = 1.0, min_count: int = 10,
                 r_min: float | None = None, r_max: float | None = None,
-                d2min_cutoff: float = 2.0, centre_id: int = 1) -> dict[str, Any]:
+                d2min_cutoff: float = 2.0, centre_id: int = 1,
+                wall_exclusion: float = DEFAULT_WALL_EXCLUSION) -> dict[str, Any]:
     """Profile and fit one run; write its profile (netCDF) and figure; return the result record.
 
     Parameters
@@ -54,6 +55,9 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
         Neighbour cutoff of D2min [lj length] (see :mod:`kappamap.plasticity`).
     centre_id : int
         Atom id of the inflated centre sphere.
+    wall_exclusion : float
+        Particles within this distance of the wall are left out of the profile
+        [lj length] (see :func:`kappamap.profile.profile_dataset`).
 
     Returns
     -------
@@ -63,7 +67,8 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     """
     r_out = float(record["derived"]["r_out"])
     before_dump, after_dump = read_dump(before), read_dump(after)
-    ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out, centre_id=centre_id)
+    ds = profile_dataset(before_dump, after_dump, shell_width=shell_width, r_out=r_out, centre_id=centre_id,
+                         wall_exclusion=wall_exclusion)
     for name in ("n_atoms", "k_n", "phi", "drag_ratio", "seed"):
         ds.attrs[name] = record["parameters"][name]
     ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
@@ -76,10 +81,13 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     result = dict(record)
     result["fit"] = fit.to_dict()
     result["fit"]["options"] = {"shell_width": shell_width, "min_count": min_count,
-                                "r_min": r_min, "r_max": r_max}
+                                "r_min": r_min, "r_max": r_max, "wall_exclusion": wall_exclusion}
     result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
                          for name in PROFILE_VARIABLES if name in ds.variables}
-    result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width))
+    result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width),
+                             wall_exclusion=float(wall_exclusion), error_model=ds.attrs["error_model"])
+    # the shell covariance (lj length^2, NaN -> None in JSON) so a joint fit of seeds needs no netCDF
+    result["profile"]["d_r_cov"] = np.asarray(ds["d_r_cov"].values, dtype=float).tolist()
     # the dumps are sorted by id (checked by profile_dataset), so rows match
     nonaffine = non_affine(before_dump.positions, after_dump.positions, d2min_cutoff)
     result["plasticity"] = {"d2min_cutoff": float(d2min_cutoff),

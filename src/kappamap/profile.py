@@ -27,6 +27,7 @@ import xarray as xr
 from numpy.typing import NDArray
 
 from kappamap.dump import Dump, read_dump
+from kappamap import shellnoise
 
 __all__ = [
     "RadialDisplacement",
@@ -41,6 +42,9 @@ __all__ = [
     "read_profile",
     "DEFAULT_SHELL_WIDTH",
     "DEFAULT_SLAB_HALF_WIDTH",
+    "DEFAULT_WALL_EXCLUSION",
+    "ProfileFormatError",
+    "check_profile",
 ]
 
 #: Shell width: one small-sphere diameter [lj length].
@@ -48,7 +52,16 @@ DEFAULT_SHELL_WIDTH = 1.0
 #: Half thickness of the z = 0 slab: a slab one small-sphere diameter thick [lj length].
 DEFAULT_SLAB_HALF_WIDTH = 0.5
 
+#: Particles whose centre lies within this distance of the wall are left out of the
+#: profile: one large-sphere diameter, i.e. the layer of spheres that touch the wall
+#: [lj length].  See docs/error-model.md.
+DEFAULT_WALL_EXCLUSION = 1.4
+
 LENGTH_UNITS = "lj length"
+
+
+class ProfileFormatError(ValueError):
+    """A profile file lacks what this version needs (e.g. written before the error model)."""
 
 
 @dataclass(frozen=True)
@@ -326,6 +339,7 @@ def profile_dataset(
     r_out: float | None = None,
     centre_id: int = 1,
     slab_half_width: float | None = DEFAULT_SLAB_HALF_WIDTH,
+    wall_exclusion: float = DEFAULT_WALL_EXCLUSION,
 ) -> xr.Dataset:
     """Shell-averaged radial displacement profile as an ``xarray.Dataset``.
 
@@ -344,12 +358,22 @@ def profile_dataset(
     slab_half_width : float or None
         If not None, the z = 0 slab (see :func:`z_slab`) is stored as variables
         ``slab_x, slab_y, slab_d_r`` on dimension ``slab``.
+    wall_exclusion : float
+        Particles with ``r > r_out - wall_exclusion`` (the layer at the wall)
+        are left out of the shell averages and the covariance [lj length],
+        >= 0; 0 keeps every particle.
 
     Returns
     -------
     xarray.Dataset
-        Coordinate ``r`` (shell centres); variables ``d_r``, ``d_r_sem``,
-        ``count``, ``r_mean``, ``r_std``, ``r_lo``, ``r_hi`` (and the slab); attributes ``r_out``,
+        Coordinate ``r`` (shell centres) and ``r_`` (the same values, second
+        dimension of the covariance); variables ``d_r``, ``d_r_sem`` (the
+        standard error of the error model, sqrt of the diagonal of ``d_r_cov``),
+        ``d_r_cov`` (dims ``("r", "r_")``, lj length**2, see
+        :mod:`kappamap.shellnoise`), ``d_r_sem_independent``, ``d_r_var_method``,
+        ``count``, ``r_mean``, ``r_std``, ``r_lo``, ``r_hi`` (and the slab);
+        attributes ``error_model``, ``error_model_reason``,
+        ``error_model_shrinkage``, ``wall_exclusion``, ``n_wall_excluded``, ``r_out``,
         ``r_out_estimated``, ``r_out_source``, ``r_in`` (inflated centre radius,
         from the AFTER dump), ``r_in_before``, ``shell_width``, ``centre_id``,
         ``centre_x/y/z``, ``centre_displacement``, ``n_particles``,
@@ -360,15 +384,33 @@ def profile_dataset(
     estimated = r_out is None
     if estimated:
         r_out = estimate_r_out(b, rd.centre)
-    sa = shell_average(rd.r, rd.d_r, shell_width, float(r_out))
+    if not (math.isfinite(wall_exclusion) and wall_exclusion >= 0):
+        raise ValueError(f"wall_exclusion must be a finite length >= 0, got {wall_exclusion}")
+    keep = rd.r <= float(r_out) - float(wall_exclusion)
+    sa = shell_average(rd.r[keep], rd.d_r[keep], shell_width, float(r_out))
+    noise = shellnoise.shell_covariance(rd.rel_before, rd.d_r, sa.edges, keep=keep,
+                                        r_out=float(r_out))
     L = LENGTH_UNITS
     ds = xr.Dataset(
         data_vars={
             "d_r": ("r", sa.d_r, {"units": L, "long_name": "shell mean of the radial displacement"}),
-            "d_r_sem": ("r", sa.d_r_sem, {
+            "d_r_sem": ("r", noise.sem, {
                 "units": L,
                 "long_name": "standard error of the shell mean of the radial displacement "
-                             "(sample std / sqrt(count); NaN if count < 2)"}),
+                             "(sqrt of the diagonal of d_r_cov)"}),
+            "d_r_cov": (("r", "r_"), noise.cov, {
+                "units": L + "^2",
+                "long_name": "covariance of the shell means of the radial displacement "
+                             f"({shellnoise.ERROR_MODEL}; NaN rows/columns for unusable shells)"}),
+            "d_r_sem_independent": ("r", np.sqrt(noise.var_independent), {
+                "units": L,
+                "long_name": "independent-particle standard error of the shell mean "
+                             "(sample std / sqrt(count); NaN if count < 2), for comparison"}),
+            "d_r_var_method": ("r", noise.method.astype(np.int8), {
+                "units": "dimensionless",
+                "long_name": "how the variance of the shell mean was estimated",
+                "flag_values": np.arange(4, dtype=np.int8),
+                "flag_meanings": shellnoise.METHOD_MEANINGS}),
             "count": ("r", sa.count, {"units": "dimensionless",
                                       "long_name": "number of particles in the shell"}),
             "r_mean": ("r", sa.r_mean, {"units": L,
@@ -381,7 +423,9 @@ def profile_dataset(
             "r_hi": ("r", sa.edges[1:], {"units": L, "long_name": "outer shell edge"}),
         },
         coords={"r": ("r", sa.r, {"units": L, "long_name": "shell centre (distance from the "
-                                                           "centre sphere before inflation)"})},
+                                                           "centre sphere before inflation)"}),
+                "r_": ("r_", sa.r, {"units": L, "long_name": "shell centre (second dimension "
+                                                             "of d_r_cov)"})},
         attrs={
             "title": "kappamap radial displacement profile",
             "r_out": float(r_out),
@@ -398,6 +442,11 @@ def profile_dataset(
             "centre_displacement": float(np.linalg.norm(rd.centre_displacement)),
             "n_particles": int(len(rd.r)),
             "n_outside": sa.n_outside,
+            "wall_exclusion": float(wall_exclusion),
+            "n_wall_excluded": int(np.count_nonzero(~keep)),
+            "error_model": shellnoise.ERROR_MODEL,
+            "error_model_reason": noise.reason,
+            "error_model_shrinkage": float(noise.shrinkage),
             "length_units": L,
             "displacement_definition": "x_after - x_before, radial component along "
                                        "(x_before - c)/|x_before - c|, c = centre before inflation",
@@ -426,16 +475,44 @@ def write_profile(ds: xr.Dataset, path: str | Path) -> None:
     ds.to_netcdf(Path(path), engine="netcdf4")
 
 
-def read_profile(path: str | Path) -> xr.Dataset:
+def check_profile(ds: xr.Dataset, source: str = "profile") -> None:
+    """Refuse a profile written before the error model (no ``d_r_cov``).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A profile dataset.
+    source : str
+        Name of the file, for the message.
+
+    Raises
+    ------
+    ProfileFormatError
+        With a message saying how to rebuild the profile.
+    """
+    if "d_r_cov" not in ds.variables or "error_model" not in ds.attrs:
+        raise ProfileFormatError(
+            f"{source} has no shell covariance (d_r_cov): it was written before the error model "
+            f"{shellnoise.ERROR_MODEL}. Rebuild it from the dumps with "
+            f"'kappamap profile BEFORE.dump AFTER.dump --out PROFILE.nc' (or rerun the workflow's "
+            f"analyse rule, e.g. 'snakemake --forcerun analyse')")
+
+
+def read_profile(path: str | Path, *, require_covariance: bool = True) -> xr.Dataset:
     """Read a profile dataset written by :func:`write_profile` (fully loaded, file closed).
 
     Parameters
     ----------
     path : str or Path
         A ``.nc`` file.
+    require_covariance : bool
+        Refuse (``ProfileFormatError``) a file written before the error model.
 
     Returns
     -------
     xarray.Dataset
     """
-    return xr.load_dataset(Path(path), engine="netcdf4")
+    ds = xr.load_dataset(Path(path), engine="netcdf4")
+    if require_covariance:
+        check_profile(ds, str(path))
+    return ds

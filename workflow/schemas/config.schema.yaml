@@ -217,6 +217,16 @@ properties:
         type: [number, "null"]
         exclusiveMinimum: 0
         default: null
+      wall_exclusion:
+        description: >-
+          Particles whose centre lies within this distance of the wall (r > r_out - wall_exclusion)
+          are left out of the profile and its covariance; the default, one large-sphere diameter,
+          removes the layer of spheres that touch the wall (see docs/error-model.md). 0 keeps every particle.
+        unit: lj length
+        type: number
+        minimum: 0
+        maximum: 10
+        default: 1.4
       d2min_cutoff:
         description: Neighbour cutoff of the non-affine displacement D2min (in the state before inflation).
         unit: lj length
