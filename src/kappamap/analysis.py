@@ -13,7 +13,7 @@ from .plasticity import non_affine, non_affine_summary
 from .plots import plot_run
 from .profile import DEFAULT_WALL_EXCLUSION, profile_dataset, write_profile
 
-PROFILE_VARIABLES = ("r", "r_mean", "d_r", "d_r_sem", "d_r_sem_independent", "count")
+PROFILE_VARIABLES = ("r", "r_mean", "r_std", "d_r", "d_r_sem", "d_r_sem_independent", "count", "d_r_cov")
 """Profile arrays copied into the result record (the phase map needs nothing else)."""
 
 
@@ -86,8 +86,6 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
                          for name in PROFILE_VARIABLES if name in ds.variables}
     result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width),
                              wall_exclusion=float(wall_exclusion), error_model=ds.attrs["error_model"])
-    # the shell covariance (lj length^2, NaN -> None in JSON) so a joint fit of seeds needs no netCDF
-    result["profile"]["d_r_cov"] = np.asarray(ds["d_r_cov"].values, dtype=float).tolist()
     # the dumps are sorted by id (checked by profile_dataset), so rows match
     nonaffine = non_affine(before_dump.positions, after_dump.positions, d2min_cutoff)
     result["plasticity"] = {"d2min_cutoff": float(d2min_cutoff),

@@ -1,0 +1,368 @@
+"""The profile chi2 in the signed kappa2, its minimum and its interval.
+
+One or several profiles ("blocks", one per seed) share ``kappa2``; each has
+its own usable shells, whitening and radial spread.  The amplitudes are
+linear and are profiled out analytically, either one per block
+(``shared_amplitude=False``) or one for all blocks.  A single run is the
+one-block case, so per-run and ensemble fits share this code.
+
+Search
+------
+The profile chi2 has several local minima once ``kappa r_out > pi``, so it is
+first evaluated on a grid uniform in the signed ``kappa = sign(kappa2)
+sqrt|kappa2|`` with step ``grid_step / r_out`` (default 0.1 rad of phase
+across the system), then refined between the neighbours of the best grid
+point by successive vectorised zooms (each round 9 points in one basis call,
+4x narrower; a final parabola).  ``kappa2 = 0`` (the classical
+model) is on the grid, so ``chi2_screened <= chi2_classical``.  The default
+search range is ``|kappa| <= pi / (2 h)`` with ``h`` the median shell spacing
+(:data:`DEFAULT_KAPPA_MAX_FACTOR` = 0.5 of the Nyquist limit): a wavelength
+shorter than four shells is not a resolved screening profile.
+
+Interval
+--------
+``kappa2_lo, kappa2_hi`` bound the region where the profile chi2 is below
+``chi2_min + scale2`` (the profile-likelihood Delta chi2 = 1 interval, in
+units of the possibly inflated errors), on the hull of all grid points inside
+it, so a second minimum that is almost as good widens the interval.  Mapped
+to ``kappa = sqrt|kappa2|``; when the ``kappa2`` interval contains 0,
+``kappa_lo = 0`` (asymmetric near kappa = 0).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+
+from kappamap.fit.covariance import Whitener
+from kappamap.models import screened_basis
+
+__all__ = ["Block", "Problem", "shell_basis", "Search", "search_kappa", "kappa_interval", "default_bounds",
+           "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
+
+#: default search bound |kappa| <= factor * pi / (median shell spacing).
+DEFAULT_KAPPA_MAX_FACTOR = 0.5
+#: default grid step of the kappa search, in units of 1 / r_out (radians of phase).
+DEFAULT_GRID_STEP = 0.1
+
+
+def shell_basis(r: NDArray[np.float64], spread: NDArray[np.float64] | None,
+                kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
+    """Screened basis averaged over each shell's radial spread (not whitened) [lj length].
+
+    The shell value is ``(b(r - s) + b(r + s)) / 2``, which has the shell's first
+    two moments of r and removes the curvature bias ``b'' s**2 / 2`` of a point
+    evaluation; ``spread`` None or all 0 gives ``b(r)``.  ``kappa2 = 0`` is the
+    classical basis.
+
+    Parameters
+    ----------
+    r, spread : ndarray, shape (n,)
+        Shell radii and radial spreads [lj length].
+    kappa2 : float or ndarray, shape (m,)
+        Signed kappa2 [lj length**-2].
+    r_out : float
+        Wall radius [lj length].
+
+    Returns
+    -------
+    ndarray, shape (n,) for a scalar ``kappa2``, else (m, n)
+    """
+    r = np.asarray(r, dtype=float)
+    k2 = np.atleast_1d(np.asarray(kappa2, dtype=float))
+    two_point = spread is not None and bool(np.any(np.asarray(spread) > 0))
+    q = np.concatenate([r - spread, r + spread]) if two_point else r
+    with np.errstate(all="ignore"):
+        raw = screened_basis(q[None, :], k2[:, None], r_out)
+    n = len(r)
+    if two_point:
+        raw = 0.5 * (raw[:, :n] + raw[:, n:])
+    return raw[0] if np.ndim(kappa2) == 0 else raw
+
+
+@dataclass
+class Block:
+    """One profile's usable shells, whitened.
+
+    ``x`` [lj length] shape (n,); ``spread`` [lj length] shape (n,); ``y`` the
+    whitened shell means (dimensionless) shape (n,); ``whiten`` the whitener.
+    """
+
+    x: NDArray[np.float64]
+    spread: NDArray[np.float64]
+    y: NDArray[np.float64]
+    whiten: Whitener
+
+    def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
+        """Whitened shell basis (see :func:`shell_basis`), shape (m, n) for ``kappa2`` of shape (m,)."""
+        return self.whiten(shell_basis(self.x, self.spread, kappa2, r_out))
+
+
+#: radial node spacing of the tabulated basis of a joint fit's global grid [lj length].
+TABLE_SPACING = 0.02
+#: joint fits of at least this many seeds evaluate the global grid from the table.
+TABLE_MIN_BLOCKS = 2
+
+
+@functools.lru_cache(maxsize=4)
+def _basis_table(r_out: float, r_lo: float, s_lo: float, s_hi: float, n_grid: int) -> CubicSpline:
+    """Cubic spline in r of ``r**2 b(r; kappa2)`` on the kappa grid, for ``r_lo <= r <= r_out``.
+
+    ``r**2 b`` is smooth down to r = 0 (``b`` goes like 1/r**2 there); with
+    node spacing :data:`TABLE_SPACING` the relative interpolation error is
+    about ``(k h)**4 / 384 < 1e-8`` for the default search range.
+    """
+    grid = _grid(s_lo, s_hi, n_grid)
+    nodes = np.linspace(r_lo, r_out, max(8, int(math.ceil((r_out - r_lo) / TABLE_SPACING)) + 1))
+    with np.errstate(all="ignore"):
+        values = nodes**2 * screened_basis(nodes[None, :], signed_kappa2(grid)[:, None], r_out)
+    return CubicSpline(nodes, values, axis=1)
+
+
+def _grid(s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
+    grid = np.linspace(s_lo, s_hi, n_grid)
+    return np.union1d(grid, [0.0]) if s_lo < 0 < s_hi else grid
+
+
+@dataclass
+class Problem:
+    """Blocks sharing kappa2, wall radius ``r_out`` [lj length], and the amplitude model."""
+
+    blocks: list[Block]
+    r_out: float
+    shared_amplitude: bool = False
+
+    def __post_init__(self) -> None:
+        # all blocks' model radii in one array, so each kappa2 is one basis call
+        parts = [(b.x - b.spread, b.x + b.spread) if np.any(b.spread > 0) else (b.x,) for b in self.blocks]
+        self._quad = np.concatenate([q for p in parts for q in p])
+        self._splits = np.cumsum([sum(len(q) for q in p) for p in parts])[:-1]
+
+    @property
+    def n_data(self) -> int:
+        return int(sum(len(b.x) for b in self.blocks))
+
+    @property
+    def n_amplitudes(self) -> int:
+        return 1 if self.shared_amplitude else len(self.blocks)
+
+    def chi2_zero(self) -> float:
+        return float(sum(float(b.y @ b.y) for b in self.blocks))
+
+    def _whitened(self, raw: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Per-block whitened shell bases from raw model values at ``self._quad``, shape (m, len(quad))."""
+        out = []
+        for blk, part in zip(self.blocks, np.split(raw, self._splits, axis=1)):
+            n = len(blk.x)
+            shell = 0.5 * (part[:, :n] + part[:, n:]) if part.shape[1] == 2 * n else part
+            out.append(blk.whiten(shell))
+        return out
+
+    def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Whitened shell bases of every block, each of shape (m, n_block), for ``kappa2`` of shape (m,)."""
+        with np.errstate(all="ignore"):
+            raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
+        return self._whitened(raw)
+
+    def fit(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Profile chi2 and best amplitudes at each ``kappa2`` (direct basis evaluation).
+
+        Returns
+        -------
+        (ndarray, ndarray)
+            chi2 of shape (m,) (inf where not finite) and amplitudes of shape
+            (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
+        """
+        return self._profile(self.bases(np.atleast_1d(np.asarray(kappa2, dtype=float))))
+
+    def fit_grid(self, s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
+        """Profile chi2 on the global grid (:func:`_grid`); joint fits read the basis from a cached table."""
+        if len(self.blocks) < TABLE_MIN_BLOCKS:
+            return self.fit(signed_kappa2(_grid(s_lo, s_hi, n_grid)))[0]
+        q_min = float(self._quad.min())
+        r_lo = 2.0 ** math.floor(math.log2(q_min)) if q_min > 0 else 1e-3
+        table = _basis_table(float(self.r_out), r_lo, float(s_lo), float(s_hi), int(n_grid))
+        with np.errstate(all="ignore"):
+            raw = table(self._quad) / self._quad**2
+        return self._profile(self._whitened(raw))[0]
+
+    def _profile(self, bases: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        m = bases[0].shape[0]
+        sby = np.empty((m, len(self.blocks)))
+        sbb = np.empty_like(sby)
+        for j, (blk, B) in enumerate(zip(self.blocks, bases)):
+            sby[:, j] = B @ blk.y
+            sbb[:, j] = np.einsum("ij,ij->i", B, B)
+        chi2 = np.full(m, self.chi2_zero())
+        with np.errstate(all="ignore"):
+            if self.shared_amplitude:
+                ty, tb = sby.sum(axis=1), sbb.sum(axis=1)
+                ok = tb > 0
+                amp = np.where(ok, ty / np.where(ok, tb, 1.0), 0.0)
+                chi2 -= np.where(ok, ty * amp, 0.0)
+                amps = np.repeat(amp[:, None], len(self.blocks), axis=1)
+            else:
+                ok = sbb > 0
+                amps = np.where(ok, sby / np.where(ok, sbb, 1.0), 0.0)
+                chi2 -= np.sum(np.where(ok, sby * amps, 0.0), axis=1)
+        return np.where(np.isfinite(chi2), chi2, np.inf), amps
+
+    def chi2_at(self, kappa2: float) -> float:
+        return float(self.fit(np.array([kappa2]))[0][0])
+
+
+def signed_kappa2(s: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
+    """kappa2 from the signed kappa ``s``: ``s |s|``."""
+    return s * np.abs(s)
+
+
+def default_bounds(radii: list[NDArray[np.float64]]) -> tuple[float, float]:
+    """Default search range of the signed kappa2 [lj length**-2] from the shell spacing."""
+    spacings = np.concatenate([np.diff(x) for x in radii if len(x) > 1] or [np.array([1.0])])
+    h = float(np.median(spacings))
+    kmax = DEFAULT_KAPPA_MAX_FACTOR * math.pi / (h if h > 0 else 1.0)
+    return -kmax**2, kmax**2
+
+
+@dataclass
+class Search:
+    """Outcome of :func:`search_kappa`: the grid (signed kappa), its chi2, the best point."""
+
+    grid: NDArray[np.float64]
+    chi2_grid: NDArray[np.float64]
+    s_best: float
+    chi2_best: float
+    chi2_classical: float
+    step: float
+    at_bound: bool
+
+
+def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float) -> Search:
+    """Global grid search in signed kappa, then a bounded refinement.
+
+    Parameters
+    ----------
+    problem : Problem
+    bounds : (float, float)
+        Search range of the signed kappa2 [lj length**-2], lo <= hi.
+    grid_step : float
+        Grid step in signed kappa times r_out [dimensionless].
+    """
+    lo2, hi2 = bounds
+    s_lo = -math.sqrt(-lo2) if lo2 < 0 else math.sqrt(lo2)
+    s_hi = math.sqrt(hi2) if hi2 > 0 else -math.sqrt(-hi2)
+    ds = grid_step / problem.r_out
+    n_grid = max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1)
+    grid = _grid(s_lo, s_hi, n_grid)
+    chi2_grid = problem.fit_grid(s_lo, s_hi, n_grid)
+    chi2_c = problem.chi2_at(0.0)
+    i = int(np.argmin(chi2_grid))
+    s_best, chi2_best = float(grid[i]), float(chi2_grid[i])
+    a_lo, a_hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    if a_hi > a_lo:
+        s_opt, chi2_opt = _zoom_minimum(problem, float(a_lo), float(a_hi))
+        if chi2_opt < chi2_best:
+            s_best, chi2_best = s_opt, chi2_opt
+    if chi2_c <= chi2_best and s_lo <= 0 <= s_hi:
+        s_best, chi2_best = 0.0, chi2_c  # kappa2 = 0 is in the family
+    at_bound = bool(s_best <= grid[0] + 1e-3 * ds or s_best >= grid[-1] - 1e-3 * ds)
+    return Search(grid=grid, chi2_grid=chi2_grid, s_best=s_best, chi2_best=min(chi2_best, chi2_c),
+                  chi2_classical=chi2_c, step=ds, at_bound=at_bound)
+
+
+#: points per evaluation of the vectorised refinement (one basis call each).
+ZOOM_POINTS = 9
+#: rounds of the minimum's refinement (each 4x narrower) and of an interval end's (each 8x narrower).
+ZOOM_ROUNDS_MINIMUM = 7
+ZOOM_ROUNDS_CROSSING = 3
+
+
+def _zoom_minimum(problem: Problem, a: float, b: float) -> tuple[float, float]:
+    """Minimum of the profile chi2 in signed kappa on [a, b] by successive vectorised zooms.
+
+    Every round evaluates :data:`ZOOM_POINTS` points in one basis call and
+    keeps the two intervals around the best one (4x narrower); after
+    :data:`ZOOM_ROUNDS_MINIMUM` rounds (bracket / 4**7) a parabola through the best three points gives
+    the final estimate (kept only if it is better).
+    """
+    s, c = np.array([a]), np.array([np.inf])
+    for _ in range(ZOOM_ROUNDS_MINIMUM):
+        s = np.linspace(a, b, ZOOM_POINTS)
+        c = problem.fit(signed_kappa2(s))[0]
+        i = int(np.argmin(c))
+        a, b = float(s[max(i - 1, 0)]), float(s[min(i + 1, len(s) - 1)])
+    i = int(np.argmin(c))
+    best_s, best_c = float(s[i]), float(c[i])
+    if 0 < i < len(s) - 1 and np.all(np.isfinite(c[i - 1:i + 2])):
+        x0, x1, x2 = s[i - 1:i + 2]
+        y0, y1, y2 = c[i - 1:i + 2]
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        A = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+        B = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
+        if A > 0:
+            xv = float(-B / (2 * A))
+            if x0 <= xv <= x2:
+                cv = problem.chi2_at(float(signed_kappa2(xv)))
+                if cv < best_c:
+                    best_s, best_c = xv, cv
+    return best_s, best_c
+
+
+def _zoom_crossing(problem: Problem, s_out: float, s_in: float, thr: float) -> float:
+    """Where the profile chi2 crosses ``thr`` between ``s_out`` (above) and ``s_in`` (below).
+
+    Vectorised bisection: :data:`ZOOM_POINTS` points per round, the bracket
+    narrows 8x per round (bracket / 8**3); linear interpolation in the last bracket.  Returns
+    ``s_in`` if the bracket does not straddle ``thr``.
+    """
+    a, b = s_out, s_in
+    fa = problem.chi2_at(float(signed_kappa2(a))) - thr
+    if not fa > 0:
+        return s_in
+    for _ in range(ZOOM_ROUNDS_CROSSING):
+        s = np.linspace(a, b, ZOOM_POINTS)
+        f = problem.fit(signed_kappa2(s))[0] - thr
+        below = np.nonzero(f <= 0)[0]
+        if not len(below):
+            return s_in
+        j = int(below[0])  # first point at or below thr, walking inwards from s_out
+        if j == 0:
+            return float(a)
+        a, b, fa, fb = float(s[j - 1]), float(s[j]), float(f[j - 1]), float(f[j])
+    return float(a + (b - a) * fa / (fa - fb)) if fa != fb else float(b)
+
+
+def kappa_interval(problem: Problem, search: Search, delta_chi2: float
+                   ) -> tuple[float, float, bool]:
+    """Signed-kappa bounds of ``chi2 <= chi2_best + delta_chi2`` and whether a bound was hit.
+
+    Returns
+    -------
+    (float, float, bool)
+        ``s_lo, s_hi`` [lj length**-1, signed] and True if the interval reaches the search range.
+    """
+    grid, s_best = search.grid, search.s_best
+    thr = search.chi2_best + delta_chi2
+    inside = np.nonzero(search.chi2_grid <= thr)[0]
+    left_in = min(s_best, float(grid[inside[0]])) if len(inside) else s_best
+    right_in = max(s_best, float(grid[inside[-1]])) if len(inside) else s_best
+
+    def crossing(s_out: float, s_in: float) -> float:
+        return _zoom_crossing(problem, s_out, s_in, thr)
+
+    at_bound = False
+    below, above = grid[grid < left_in], grid[grid > right_in]
+    if len(below):
+        s_l = crossing(float(below[-1]), left_in)
+    else:
+        s_l, at_bound = left_in, True
+    if len(above):
+        s_r = crossing(float(above[0]), right_in)
+    else:
+        s_r, at_bound = right_in, True
+    return s_l, s_r, at_bound
