@@ -55,7 +55,7 @@ def test_independent_noise_gives_the_independent_particle_variance():
     edges = np.arange(9.0)
     ratios = []
     for _ in range(50):
-        sc = shell_covariance(pts, 0.01 * rng.standard_normal(len(pts)), edges, correction=None)
+        sc = shell_covariance(pts, 0.01 * rng.standard_normal(len(pts)), edges, base="spectral", correction=None)
         ratios.append(np.diag(sc.cov) / sc.var_independent)
     ratios = np.array(ratios)
     spectral = sc.method == METHOD_SPECTRAL
@@ -83,7 +83,7 @@ def test_isotropic_random_field_recovers_its_closed_form_covariance():
     est, means = [], []
     for _ in range(60):
         d = y @ (math.sqrt(c_l) * rng.standard_normal(y.shape[1])) + sigma * rng.standard_normal(len(pts))
-        sc = shell_covariance(pts, d, edges, l_min=1, l_max=6, correction=None)
+        sc = shell_covariance(pts, d, edges, l_min=1, l_max=6, base="spectral", correction=None)
         est.append(np.diag(sc.cov)[1:4])
         means.append([d[shell == k].mean() for k in (1, 2, 3)])
     est = np.array(est)
@@ -119,7 +119,7 @@ def test_shrinkage_keeps_the_matrix_invertible():
 def test_few_particles_fall_back_with_a_reason():
     rng = np.random.default_rng(5)
     pts, edges = shells_of_points(rng, [12, 500, 800])
-    sc = shell_covariance(pts, rng.standard_normal(len(pts)), edges, correction=None)
+    sc = shell_covariance(pts, rng.standard_normal(len(pts)), edges, base="spectral", correction=None)
     assert sc.method[1] == METHOD_FALLBACK_SCALED
     assert sc.method[2] == METHOD_SPECTRAL
     assert sc.method[0] == METHOD_UNUSABLE and np.all(np.isnan(sc.cov[0]))
@@ -127,7 +127,7 @@ def test_few_particles_fall_back_with_a_reason():
     assert np.isfinite(sc.cov[1, 1]) and sc.cov[1, 1] > 0
     # every shell too small: the independent-particle variance, said so
     pts, edges = shells_of_points(rng, [12, 14])
-    sc = shell_covariance(pts, rng.standard_normal(len(pts)), edges, correction=None)
+    sc = shell_covariance(pts, rng.standard_normal(len(pts)), edges, base="spectral", correction=None)
     assert np.all(sc.method[1:3] == METHOD_FALLBACK_INDEPENDENT)
     np.testing.assert_allclose(np.diag(sc.cov)[1:3], sc.var_independent[1:3])
     assert "independent-particle variance" in sc.reason
@@ -138,7 +138,7 @@ def test_degenerate_profiles_do_not_raise(values):
     rng = np.random.default_rng(6)
     pts, edges = shells_of_points(rng, [300, 500])
     d = np.zeros(len(pts)) if values == "zero" else np.full(len(pts), np.nan)
-    sc = shell_covariance(pts, d, edges)
+    sc = shell_covariance(pts, d, edges, r_out=3.0)
     assert np.all(np.isnan(sc.cov))
     if values == "zero":
         assert "zero variance" in sc.reason
@@ -158,3 +158,14 @@ def test_seed_covariance_recovers_a_known_covariance():
 def test_variance_factor_is_exp_of_the_polynomial():
     x = np.array([0.0, 0.5, 1.0])
     np.testing.assert_allclose(variance_factor(x, (0.1, -0.2, 0.3)), np.exp(0.1 - 0.2 * x + 0.3 * x * x))
+
+
+def test_default_model_is_the_corrected_independent_variance():
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+
+    rng = np.random.default_rng(8)
+    pts, edges = shells_of_points(rng, [300, 600, 900])
+    sc = shell_covariance(pts, rng.standard_normal(len(pts)), edges, r_out=4.0)
+    g = variance_factor(sc.r_mean / 4.0, DEFAULT_CORRECTION)
+    np.testing.assert_allclose(np.diag(sc.cov)[1:4], (g * sc.var_independent)[1:4], rtol=1e-12)
+    assert np.linalg.eigvalsh(sc.cov[1:4, 1:4]).min() > 0

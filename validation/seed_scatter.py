@@ -106,8 +106,21 @@ def point_sums(runs: list[dict], n_shells: int, base: str, correction) -> dict:
                 x=rbar / r_out, dev=np.where(fitted, dev, np.nan), var_each=var)
 
 
-def fit_correction(groups: dict, keys: list, n_shells: int, base: str) -> tuple[float, ...]:
+def neg_log_likelihood(groups: dict, keys: list, n_shells: int, base: str, correction) -> float:
+    """Scaled-chi-square negative log-likelihood per degree of freedom of the seed scatter."""
+    total, dof = 0.0, 0.0
+    for key in keys:
+        ps = point_sums(groups[key], n_shells, base, correction)
+        f = ps["dof"] > 0
+        total += float(np.sum(ps["dof"][f] * np.log(ps["v"][f]) + ps["S"][f] / ps["v"][f]))
+        dof += float(np.sum(ps["dof"][f]))
+    return total / dof
+
+
+def fit_correction(groups: dict, keys: list, n_shells: int, base: str,
+                   degree: int | None = None) -> tuple[float, ...]:
     """Maximum-likelihood coefficients of log g(x) on the points ``keys``."""
+    degree = CORRECTION_DEGREE if degree is None else degree
     rows = []
     for key in keys:
         ps = point_sums(groups[key], n_shells, base, None)
@@ -120,7 +133,7 @@ def fit_correction(groups: dict, keys: list, n_shells: int, base: str) -> tuple[
         lg = np.polyval(c[::-1], x)
         return float(np.sum(dof * lg + S / (v * np.exp(lg))))
 
-    c0 = np.zeros(CORRECTION_DEGREE + 1)
+    c0 = np.zeros(degree + 1)
     c0[0] = math.log(np.sum(S / v) / np.sum(dof))
     res = optimize.minimize(nll, c0, method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-9,
                                                                    "maxiter": 20000})
@@ -228,6 +241,18 @@ def analyse(groups: dict, n_shells: int) -> dict:
         ins = {name: ratio_table(groups, ks, n_shells, base, full)["ratio"].tolist()
                for name, ks in subsets.items()}
         tables[base + "_corrected_in_sample"] = ins
+    # choice of the degree of log g: out-of-fold likelihood (lower is better)
+    selection = {}
+    for base in ("independent", "spectral"):
+        for degree in (0, 1, 2):
+            nll = 0.0
+            for fold in (0, 1):
+                train = [k for k in keys if FOLDS.get((k[0], k[1])) == fold]
+                test = [k for k in keys if FOLDS.get((k[0], k[1])) == 1 - fold]
+                c = fit_correction(groups, train, n_shells, base, degree)
+                nll += neg_log_likelihood(groups, test, n_shells, base, c) / 2
+            selection[f"{base}_degree{degree}"] = nll
+    out["cv_neg_log_likelihood_per_dof"] = selection
     out["tables"] = tables
     out["neighbour_correlation"] = neighbour_correlation(groups, keys, n_shells)
     for k in range(n_shells):
@@ -251,6 +276,8 @@ def print_table(res: dict, label: str) -> None:
               f"{t['independent_corrected_cv']['pooled']['ratio'][k]:>8.2f} "
               f"{t['spectral_corrected_cv']['pooled']['ratio'][k]:>7.2f} "
               + " ".join(f"{t['spectral_corrected_cv'][n]['ratio'][k]:>8.2f}" for n in infl))
+    print("out-of-fold -log L per dof (lower is better; differences, not values, matter):",
+          {k: round(v, 4) for k, v in res["cv_neg_log_likelihood_per_dof"].items()})
     print("correction (all points):", {b: t[b + "_correction"]["all"] for b in ("independent", "spectral")})
     nc = res["neighbour_correlation"]
     print("neighbour correlation, seeds:    ", np.round(nc["seed_lag1"], 2))
@@ -289,13 +316,17 @@ def figure(results: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global CORRECTION_DEGREE
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
     ap.add_argument("--config", type=Path, default=HERE / "seed_scatter.yaml")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "seed_scatter.json")
     ap.add_argument("--wall-exclusion", type=float, nargs="+", default=[0.0, 1.4],
                     help="wall exclusions to compare [lj length]")
+    ap.add_argument("--degree", type=int, default=2,
+                    help="degree of the polynomial of log g(x) in the tables")
     args = ap.parse_args(argv)
+    CORRECTION_DEGREE = args.degree
     results = {}
     payload: dict = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
@@ -303,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         "config": args.config.read_text() if args.config.exists() else None,
         "commit": git_commit(),
         "error_model": ERROR_MODEL,
-        "correction_form": "g(x) = exp(c0 + c1 x + c2 x^2), x = r_mean / r_out (dimensionless)",
+        "correction_form": f"g(x) = exp(sum_i c_i x^i), i <= {args.degree}, x = r_mean / r_out (dimensionless)",
         "folds": {f"k_n={k[0]:g},phi={k[1]:g}": v for k, v in FOLDS.items()},
         "ratio_definition": "sum_p S_pk / v_pk / sum_p (n_p - 1); S = seed scatter of the shell mean "
                             "(shifted to the point's mean abscissa with the classical profile), v = mean "

@@ -38,6 +38,7 @@ __all__ = [
     "estimate_r_out",
     "z_slab",
     "profile_dataset",
+    "profile_from_radial",
     "write_profile",
     "read_profile",
     "DEFAULT_SHELL_WIDTH",
@@ -384,6 +385,40 @@ def profile_dataset(
     estimated = r_out is None
     if estimated:
         r_out = estimate_r_out(b, rd.centre)
+    return profile_from_radial(rd, float(r_out), shell_width=shell_width, centre_id=centre_id,
+                               slab_half_width=slab_half_width, wall_exclusion=wall_exclusion,
+                               r_out_estimated=estimated)
+
+
+def profile_from_radial(
+    rd: RadialDisplacement,
+    r_out: float,
+    *,
+    shell_width: float = DEFAULT_SHELL_WIDTH,
+    centre_id: int = 1,
+    slab_half_width: float | None = DEFAULT_SLAB_HALF_WIDTH,
+    wall_exclusion: float = DEFAULT_WALL_EXCLUSION,
+    r_out_estimated: bool = False,
+) -> xr.Dataset:
+    """The profile dataset of :func:`profile_dataset` from per-particle displacements.
+
+    Parameters
+    ----------
+    rd : RadialDisplacement
+        From :func:`radial_displacement` (or a surrogate of it, see
+        :mod:`kappamap.surrogates`).
+    r_out : float
+        Wall radius [lj length].
+    shell_width, centre_id, slab_half_width, wall_exclusion
+        As in :func:`profile_dataset`.
+    r_out_estimated : bool
+        Whether ``r_out`` was estimated from the dump (recorded as an attribute).
+
+    Returns
+    -------
+    xarray.Dataset
+    """
+    estimated = bool(r_out_estimated)
     if not (math.isfinite(wall_exclusion) and wall_exclusion >= 0):
         raise ValueError(f"wall_exclusion must be a finite length >= 0, got {wall_exclusion}")
     keep = rd.r <= float(r_out) - float(wall_exclusion)

@@ -12,32 +12,36 @@ with the large-scale field, and neighbouring shells fluctuate together).
 
 The estimator (``ERROR_MODEL``)
 -------------------------------
-Expand the field on each shell in real spherical harmonics ``Y_lm`` (unit
-norm on the sphere).  The shell mean is the ``l = 0`` coefficient,
-``m = a_00 / sqrt(4 pi)``.  For a statistically isotropic field every
-coefficient of degree ``l`` has the same variance ``C_l`` (the angular power
-spectrum), and the sampling and particle noise add a floor that is the same
-for every low-order coefficient.  If the total spectrum is flat at low ``l``,
-``Var(m) = C_0 / (4 pi)`` is estimated by the mean squared coefficient of
-degrees ``l_min <= l <= l_max``, which are measured on the same shell::
+*Variance.*  ``var_k = g(x_k) s_k**2 / N_k`` with ``x_k = r_mean_k / r_out``
+and ``g(x) = exp(c0 + c1 x)`` (``DEFAULT_CORRECTION``): the
+independent-particle variance times a smooth factor of the radius, fitted by
+maximum likelihood on the seed-to-seed scatter of real runs and validated
+out of fold (``validation/seed_scatter.py``; ``docs/error-model.md`` has the
+table).  ``g`` is about 0.5 near the centre and 0.9 at the wall exclusion.
 
-    var_k = (1 / N_k) * mean_j  a_j**2 / [(X^T X)^-1]_jj        (j over those modes)
+*Why a factor is needed.*  The shell mean is the ``l = 0`` spherical-harmonic
+coefficient of the radial field, ``m = a_00 / sqrt(4 pi)``.  For a
+statistically isotropic field with a flat low-l spectrum its variance would
+follow from the other low-order coefficients measured on the same shell::
 
-with ``X`` the design matrix of the shell's least-squares harmonic fit (a
-radial slope column removes the trend of ``d_r`` across the shell).  The
-normalisation by ``(X^T X)^-1`` makes it exact, for any placement of the
-particles, when the particles are independent (it then returns the
-independent-particle variance ``sigma**2 / N_k``), and it tends to
-``a_j**2 / (4 pi)`` for a smooth field on an evenly covered shell.  Two shells
-share their harmonics, so the same sum over the product of their coefficients
-gives the covariance of their means (the cross-spectrum), and the matrix is a
-sum of outer products: positive semi-definite by construction.
+    var_k = (1 / N_k) * mean_j  a_j**2 / [(X^T X)^-1]_jj        (l_min <= l <= l_max)
 
-``l_min = 3`` by default: the ``l = 1`` (translation) and ``l = 2`` (shape)
-patterns of the radial field are driven by the packing's system-scale
-anisotropy, which does not feed the isotropic ``l = 0`` mode at first order;
-their power is much larger than that of the neighbouring degrees (see
-``docs/error-model.md`` for the measurement), so they are not used.
+(``X``: design matrix of the shell's least-squares harmonic fit with a radial
+slope column; the normalisation makes it exact for independent particles with
+any placement).  This low-l spectrum estimator is computed too
+(``base="spectral"``, ``var_spectral``), but in these packings the ``l = 0``
+mode is suppressed: the shell mean is the flux of the displacement through the
+sphere, which only the compressive part of the fluctuation field carries,
+while ``l >= 1`` also gets the (larger) transverse part.  Measured, the seed
+variance is 0.36-0.82 of the spectrum estimate and 0.43-1.1 of the
+independent-particle one, so neither passes without a factor; with the factor
+the independent base predicts the seed scatter slightly better out of fold.
+
+*Covariance between shells.*  Two shells share their harmonics, so the
+products of their normalised coefficients (degrees ``l_min..l_max``) give the
+correlation of their fluctuations (a sum of outer products, positive
+semi-definite).  It overstates the seed correlation of neighbouring shell means
+(0.44 against 0.25, pooled), so it is shrunk further (``CORRELATION_SHRINKAGE``).
 
 Regularisation
 --------------
@@ -50,11 +54,12 @@ The covariance is ``D^(1/2) R_s D^(1/2)`` with ``D`` the per-shell variances.
 Fallbacks (never an exception, always a reason)
 -----------------------------------------------
 A shell with too few particles for the first used degree (fewer than
-``MIN_PARTICLES_PER_MODE`` per fitted coefficient) gets the
-independent-particle variance scaled by the median ratio (estimated /
-independent) of the shells that could be estimated, and the flag
-``method = FALLBACK_SCALED``; if no shell could be estimated it keeps the
-independent variance (``FALLBACK_INDEPENDENT``).  Shells with fewer than 2
+``MIN_PARTICLES_PER_MODE`` per fitted coefficient) has no harmonic
+coefficients: it gets no correlation with the other shells, and (spectral
+base) the independent-particle variance scaled by the median ratio (estimated
+/ independent) of the shells that could be estimated.  Flag
+``method = FALLBACK_SCALED``; if no shell could be estimated the spectral base
+keeps the independent variance (``FALLBACK_INDEPENDENT``).  Shells with fewer than 2
 particles, or NaN data, are unusable (NaN row and column).
 
 All lengths in lj length; variances in lj length**2.
@@ -86,10 +91,16 @@ __all__ = [
     "shell_covariance",
     "shrink_correlation",
     "seed_covariance",
+    "variance_factor",
+    "DEFAULT_BASE",
+    "DEFAULT_CORRECTION",
+    "SPECTRAL_CORRECTION",
+    "CORRELATION_SHRINKAGE",
 ]
 
 #: Name and version of the estimator, stored in every profile (attribute ``error_model``).
-ERROR_MODEL = "lowl-spectrum-v1"
+ERROR_MODEL = ("shellnoise-v1: independent-particle variance x g(r_mean/r_out), "
+               "correlations from the low-l cross-spectrum, shrunk")
 #: Lowest harmonic degree whose power estimates the shell-mean variance.
 DEFAULT_L_MIN = 3
 #: Highest harmonic degree used (fewer where a shell has too few particles).
@@ -99,10 +110,20 @@ MIN_PARTICLES_PER_MODE = 3.0
 #: Smallest eigenvalue of the shrunk correlation matrix (keeps the covariance invertible).
 MIN_EIGENVALUE = 0.05
 
-#: Per-shell variance that the correction multiplies.
-DEFAULT_BASE = "spectral"
-#: Coefficients of log g(x), x = r_mean / r_out (None: no correction).
-DEFAULT_CORRECTION: tuple[float, ...] | None = None
+#: Per-shell variance that the correction multiplies (chosen by the out-of-fold
+#: likelihood of validation/seed_scatter.py, see docs/error-model.md).
+DEFAULT_BASE = "independent"
+#: Coefficients of log g(x), x = r_mean / r_out, for the independent-particle base:
+#: maximum likelihood on the seed scatter of 12 points x 8 seeds (N = 4000, wall
+#: exclusion 1.4), validated out of fold (validation/results/seed_scatter.json).
+DEFAULT_CORRECTION: tuple[float, ...] | None = (-0.816, 0.824)
+#: The same for the uncorrected low-l spectrum variance; the surrogates
+#: (kappamap.surrogates) scale their sector-flipped shell means with it.
+SPECTRAL_CORRECTION: tuple[float, ...] = (-1.015, 0.533)
+#: Extra shrinkage of the shell correlations towards 0, on top of the
+#: Schaefer-Strimmer one: the low-l cross-spectrum overstates the seed correlation
+#: of neighbouring shell means (0.44 against 0.25), so it is scaled by 1 - 0.42.
+CORRELATION_SHRINKAGE = 0.42
 
 
 def variance_factor(x: NDArray[np.float64], correction: tuple[float, ...]) -> NDArray[np.float64]:
@@ -212,7 +233,7 @@ def shell_coefficients(
 
 
 def shrink_correlation(
-    samples: NDArray[np.float64], min_eigenvalue: float = MIN_EIGENVALUE
+    samples: NDArray[np.float64], min_eigenvalue: float = MIN_EIGENVALUE, extra: float = 0.0
 ) -> tuple[NDArray[np.float64], float]:
     """Correlation matrix of column variables from paired samples, shrunk towards the identity.
 
@@ -223,6 +244,8 @@ def shrink_correlation(
         (each pair uses the samples both have).
     min_eigenvalue : float
         Floor of the smallest eigenvalue of the result (dimensionless).
+    extra : float
+        Further shrinkage in [0, 1]: ``1 - lam = (1 - lam_SS) (1 - extra)``.
 
     Returns
     -------
@@ -230,8 +253,9 @@ def shrink_correlation(
         ``(1 - lam) R + lam I``; unit diagonal.
     lam : float
         The shrinkage intensity used: the Schaefer-Strimmer estimate
-        ``sum Var(r_ij) / sum r_ij**2`` over i != j, clipped to [0, 1] and
-        raised until the smallest eigenvalue is >= ``min_eigenvalue``.
+        ``lam_SS = sum Var(r_ij) / sum r_ij**2`` over i != j, clipped to
+        [0, 1], combined with ``extra``, and raised until the smallest
+        eigenvalue is >= ``min_eigenvalue``.
     """
     s = np.asarray(samples, dtype=float)
     p = s.shape[1]
@@ -257,6 +281,7 @@ def shrink_correlation(
     off = ~np.eye(p, dtype=bool)
     denom = float(np.sum(corr[off] ** 2))
     lam = float(np.clip(np.sum(var_r[off]) / denom, 0.0, 1.0)) if denom > 0 else 1.0
+    lam = 1.0 - (1.0 - lam) * (1.0 - float(extra))
     ident = np.eye(p)
     while True:
         rs = (1.0 - lam) * corr + lam * ident
@@ -325,6 +350,7 @@ def shell_covariance(
     r_out: float | None = None,
     base: str = DEFAULT_BASE,
     correction: tuple[float, ...] | None = DEFAULT_CORRECTION,
+    correlation_shrinkage: float | None = None,
 ) -> ShellCovariance:
     """Estimate the covariance of the shell means of ``d_r`` from one run.
 
@@ -354,6 +380,10 @@ def shell_covariance(
     correction : tuple of float or None
         Coefficients ``c`` of the variance factor
         ``g(x) = exp(sum_i c_i x**i)``; None for no correction.
+    correlation_shrinkage : float or None
+        Extra shrinkage of the correlations (see :func:`shrink_correlation`);
+        default ``CORRELATION_SHRINKAGE`` when ``correction`` is given, else 0
+        (the uncorrected estimator).
 
     Returns
     -------
@@ -412,7 +442,13 @@ def shell_covariance(
     fallback = method == METHOD_FALLBACK_INDEPENDENT
     if np.any(fallback):
         where = ", ".join(f"{edges[k]:g}-{edges[k + 1]:g}" for k in np.nonzero(fallback)[0])
-        if np.any(spectral) and np.any(var_ind[spectral] > 0):
+        if base == "independent":
+            var[fallback] = var_ind[fallback]
+            method[fallback] = METHOD_FALLBACK_SCALED
+            reasons.append(f"shells {where} lj length: too few particles for degree {l_min}; "
+                           f"independent-particle variance (times the correction), no correlation "
+                           f"with the other shells")
+        elif np.any(spectral) and np.any(var_ind[spectral] > 0):
             ratio = float(np.median(var[spectral] / var_ind[spectral]))
             var[fallback] = ratio * var_ind[fallback]
             method[fallback] = METHOD_FALLBACK_SCALED
@@ -438,7 +474,9 @@ def shell_covariance(
     lam = math.nan
     ui = np.nonzero(usable)[0]
     if len(ui):
-        corr, lam = shrink_correlation(z_all[:, ui], min_eigenvalue)
+        if correlation_shrinkage is None:
+            correlation_shrinkage = CORRELATION_SHRINKAGE if correction is not None else 0.0
+        corr, lam = shrink_correlation(z_all[:, ui], min_eigenvalue, extra=correlation_shrinkage)
         sd = np.sqrt(var[ui])
         cov[np.ix_(ui, ui)] = corr * np.outer(sd, sd)
     return ShellCovariance(

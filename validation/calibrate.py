@@ -1,0 +1,235 @@
+"""Calibrate the decision rule on surrogate nulls built from real noise.
+
+Every real run of the seed-scatter sweep gives surrogates (see
+:mod:`kappamap.surrogates`): its cleaned, sign-flipped residual plus a known
+truth -- classical with the run's own classical amplitude, or screened with
+kappa = 0.3, 0.5, 0.8 per lj length and the same d0 at the inflated radius (a
+realistic amplitude).  Each surrogate is profiled with the error model (its own
+covariance, estimated from the surrogate as from a real run) and fitted with
+the GLS fit.  Measured:
+
+* the surrogates' shell-mean variance against the seed-to-seed variance of the
+  same points (with and without the shell-mean scaling of step 4);
+* the false-"anomalous" rate on classical truth, and the rate of the other
+  classes;
+* the coverage of the kappa interval [kappa_lo, kappa_hi] for screened truth;
+* the detection power (fraction "anomalous") against kappa, and its
+  dependence on the delta_bic threshold, from which a threshold is proposed.
+
+Run (writes validation/results/calibration.json):
+
+    .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kappamap.dump import read_dump
+from kappamap.fit import fit_dataset
+from kappamap.models import classical_basis
+from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
+from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
+from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+KAPPAS = (0.3, 0.5, 0.8)
+THRESHOLDS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0)
+TARGET_FALSE_ANOMALOUS = 0.02
+
+
+def load_run(run_dir: Path) -> tuple[dict, object]:
+    record = json.loads((run_dir / "run.json").read_text())
+    rd = radial_displacement(read_dump(run_dir.parent / "pack" / "state.dump"), read_dump(run_dir / "state.dump"))
+    return record, rd
+
+
+def shell_means(rd, edges: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    idx = np.searchsorted(edges, rd.r[keep], side="right") - 1
+    n = len(edges) - 1
+    ok = (idx >= 0) & (idx < n)
+    cnt = np.bincount(idx[ok], minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.bincount(idx[ok], weights=rd.d_r[keep][ok], minlength=n) / cnt
+
+
+def binomial(k: int, n: int) -> dict:
+    p = k / n if n else math.nan
+    return {"rate": p, "count": k, "n": n,
+            "err": math.sqrt(p * (1 - p) / n) if n else math.nan}
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                               capture_output=True, text=True).stdout.strip()
+        return out + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "calibration.json")
+    ap.add_argument("--per-run", type=int, default=3, help="fitted surrogates per run and truth")
+    ap.add_argument("--check-per-run", type=int, default=12,
+                    help="surrogates per run for the shell-mean variance check (no fit)")
+    ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
+    ap.add_argument("--seed", type=int, default=20261215)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.time()
+    run_dirs = sorted(p.parent for p in args.runs.glob(
+        "protocol~*/n_atoms~*/k_n~*/phi~*/drag_ratio~*/seed~*/inflation~*/run.json")
+        if (p.parent / "state.dump").exists())
+    if args.max_runs:
+        run_dirs = run_dirs[:: max(1, len(run_dirs) // args.max_runs)][: args.max_runs]
+    wx = DEFAULT_WALL_EXCLUSION
+    fits: list[dict] = []
+    check: dict = collections.defaultdict(lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": []})
+    for n_run, run_dir in enumerate(run_dirs):
+        record, rd = load_run(run_dir)
+        r_out = float(record["derived"]["r_out"])
+        p = record["parameters"]
+        point = (int(p["n_atoms"]), float(p["k_n"]), round(float(p["phi"]), 4),
+                 float(record["inflation"]["inflation_percent"]))
+        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
+        keep = rd.r <= r_out - wx
+        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        check[point]["seed_means"].append(shell_means(rd, edges, keep))
+        # shell-mean variance of the surrogates of this run (classical truth, no fit)
+        truth0 = classical_truth(amp, r_out)
+        for key, factor in (("sur_var", SPECTRAL_CORRECTION), ("sur_var_plain", None)):
+            m = np.array([shell_means(surrogate(rd, residual, truth0, edges, r_out, rng,
+                                                shell_mean_factor=factor), edges, keep)
+                          for _ in range(args.check_per_run)])
+            check[point][key].append(np.var(m, axis=0, ddof=1))
+        d0 = amp * float(classical_basis(rd.r_in, r_out))
+        truths = [("classical", 0.0, truth0)] + [
+            (f"kappa={k:g}", k, screened_truth(k, d0, rd.r_in, r_out)) for k in KAPPAS]
+        for name, kappa, truth in truths:
+            for _ in range(args.per_run):
+                sur = surrogate(rd, residual, truth, edges, r_out, rng)
+                ds = profile_from_radial(sur, r_out, slab_half_width=None, wall_exclusion=wx)
+                fr = fit_dataset(ds)
+                fits.append({"point": point, "run": str(run_dir.relative_to(args.runs)), "truth": name,
+                             "kappa_true": kappa, "response": fr.response, "delta_bic": fr.delta_bic,
+                             "kappa": fr.kappa, "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo,
+                             "kappa_hi": fr.kappa_hi, "kappa_at_bound": bool(fr.kappa_at_bound),
+                             "snr": fr.snr, "chi2_red_classical": fr.chi2_red_classical,
+                             "p_classical": fr.p_classical})
+        if n_run % 10 == 0:
+            print(f"{n_run + 1}/{len(run_dirs)} runs, {time.time() - t0:.0f} s", flush=True)
+
+    # 1. surrogate shell-mean variance vs seed variance, pooled over points
+    n_sh = min(len(v) for c in check.values() for v in c["seed_means"])
+    num = {"sur_var": np.zeros(n_sh), "sur_var_plain": np.zeros(n_sh)}
+    den = np.zeros(n_sh)
+    for c in check.values():
+        sm = np.array([v[:n_sh] for v in c["seed_means"]])
+        if len(sm) < 2:
+            continue
+        seed_var = np.var(sm, axis=0, ddof=1)
+        ok = np.isfinite(seed_var) & (seed_var > 0)
+        for key in num:
+            sv = np.mean([v[:n_sh] for v in c[key]], axis=0)
+            num[key][ok] += np.where(ok, sv / np.where(ok, seed_var, 1), 0)[ok] * (len(sm) - 1)
+        den[ok] += len(sm) - 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # mean over points of (surrogate variance / seed variance), weighted by seed dof;
+        # the seed variance in a denominator biases it up by (dof / (dof - 2)) per point
+        surrogate_check = {k: (v / den).tolist() for k, v in num.items()}
+    surrogate_check["seed_dof"] = den.tolist()
+
+    # 2. rates
+    by_truth = collections.defaultdict(list)
+    for f in fits:
+        by_truth[f["truth"]].append(f)
+    rates: dict = {}
+    for name, fs in by_truth.items():
+        resp = collections.Counter(f["response"] for f in fs)
+        entry = {"n": len(fs), "responses": dict(resp),
+                 "anomalous": binomial(resp.get("anomalous", 0), len(fs))}
+        if name != "classical":
+            k = fs[0]["kappa_true"]
+            cov = [f["kappa_lo"] <= k <= f["kappa_hi"] for f in fs
+                   if math.isfinite(f["kappa_lo"]) and math.isfinite(f["kappa_hi"])]
+            entry["coverage"] = binomial(int(np.sum(cov)), len(cov))
+            entry["median_kappa"] = float(np.nanmedian([f["kappa"] for f in fs]))
+        rates[name] = entry
+
+    # 3. threshold scan on delta_bic (anomalous = screened, kappa2 > 0, not at the bound, snr >= 3)
+    def called(f: dict, t: float) -> bool:
+        return (f["delta_bic"] > t and f["kappa2"] > 0 and not f["kappa_at_bound"] and f["snr"] >= 3)
+
+    scan = []
+    for t in THRESHOLDS:
+        row = {"delta_bic_threshold": t,
+               "false_anomalous": binomial(sum(called(f, t) for f in by_truth["classical"]),
+                                           len(by_truth["classical"]))}
+        for k in KAPPAS:
+            fs = by_truth[f"kappa={k:g}"]
+            row[f"power_kappa={k:g}"] = binomial(sum(called(f, t) for f in fs), len(fs))
+        scan.append(row)
+    proposed = next((r["delta_bic_threshold"] for r in scan
+                     if r["false_anomalous"]["rate"] <= TARGET_FALSE_ANOMALOUS), None)
+
+    out = {
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "commit": git_commit(),
+        "error_model": ERROR_MODEL,
+        "variance_correction": DEFAULT_CORRECTION,
+        "surrogate_shell_mean_correction": SPECTRAL_CORRECTION,
+        "wall_exclusion": wx,
+        "runs": len(run_dirs),
+        "points": sorted({f"N={p[0]},k_n={p[1]:g},phi={p[2]:g},inflation={p[3]:g}" for p in check}),
+        "surrogates_per_run_and_truth": args.per_run,
+        "sectors": "12 icosahedral cones, randomly rotated per surrogate; l = 1, 2 removed per shell",
+        "surrogate_vs_seed_variance": surrogate_check,
+        "rates": rates,
+        "threshold_scan": scan,
+        "target_false_anomalous": TARGET_FALSE_ANOMALOUS,
+        "proposed_delta_bic_threshold": proposed,
+        "seconds": time.time() - t0,
+    }
+
+    def clean(o):
+        if isinstance(o, float):
+            return o if math.isfinite(o) else None
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, np.generic):
+            return clean(o.item())
+        return o
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(clean(out), indent=1) + "\n")
+    print("surrogate / seed shell-mean variance (scaled):", np.round(surrogate_check["sur_var"], 2))
+    print("surrogate / seed shell-mean variance (plain flips):", np.round(surrogate_check["sur_var_plain"], 2))
+    for name, e in rates.items():
+        print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),
+              ("coverage %.3f +- %.3f" % (e["coverage"]["rate"], e["coverage"]["err"])) if "coverage" in e else "")
+    for r in scan:
+        print(f"delta_bic > {r['delta_bic_threshold']:>4g}: false anomalous {r['false_anomalous']['rate']:.3f}  "
+              + "  ".join(f"power {k:g}: {r[f'power_kappa={k:g}']['rate']:.2f}" for k in KAPPAS))
+    print("proposed delta_bic threshold:", proposed, f"({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
