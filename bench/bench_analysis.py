@@ -46,6 +46,7 @@ from kappamap.fit import fit_dataset, fit_joint, profile_input  # noqa: E402
 from kappamap.models import d0_from_amplitude, screened_model  # noqa: E402
 from kappamap.plasticity import non_affine  # noqa: E402
 from kappamap.profile import profile_dataset  # noqa: E402
+from kappamap.shellnoise import ERROR_MODEL  # noqa: E402
 
 N = 42876
 R_OUT = 25.0
@@ -175,6 +176,8 @@ def main(skip_aggregation: bool = False) -> dict:
         "dump_megabytes_both": round(size_mb, 1),
         "read_both_dumps_s": t_read,
         "profile_s": t_profile,
+        "profile_includes_error_model": ERROR_MODEL,
+        "total_profile_covariance_and_both_fits_own_covariance_s": t_profile + t_fit,
         "fits_classical_and_screened_s": t_fit,
         "total_profile_plus_fits_s": t_profile + t_fit,
         "total_including_read_s": t_read + t_profile + t_fit,

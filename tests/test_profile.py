@@ -182,3 +182,24 @@ def test_mismatched_ids_raise(tmp_path):
         profile_dataset(before, tmp_path / "short.dump", r_out=R_BOX)
     with pytest.raises(ValueError, match="centre atom id"):
         profile_dataset(before, after, r_out=R_BOX, centre_id=10**6)
+
+
+def test_profile_has_covariance_and_old_profiles_are_refused(tmp_path):
+    from kappamap.profile import ProfileFormatError
+
+    before, after, _ = make_pair(tmp_path, seed=4)
+    ds = profile_dataset(before, after, r_out=R_BOX)
+    cov = ds["d_r_cov"].to_numpy()
+    assert ds["d_r_cov"].dims == ("r", "r_")
+    np.testing.assert_array_equal(ds["r_"].to_numpy(), ds["r"].to_numpy())
+    np.testing.assert_allclose(ds["d_r_sem"].to_numpy(), np.sqrt(np.diag(cov)))
+    assert ds.attrs["error_model"] and ds.attrs["wall_exclusion"] == 1.4
+    ok = np.isfinite(np.diag(cov))
+    assert np.linalg.eigvalsh(cov[np.ix_(ok, ok)]).min() > 0
+    old = tmp_path / "old.nc"
+    legacy = ds.drop_vars(["d_r_cov", "r_"])
+    legacy.attrs.pop("error_model")
+    write_profile(legacy, old)
+    with pytest.raises(ProfileFormatError, match="kappamap profile"):
+        read_profile(old)
+    assert "d_r_cov" not in read_profile(old, require_covariance=False)
