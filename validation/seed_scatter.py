@@ -298,7 +298,7 @@ def figure(results: dict, path: Path) -> None:
         for name, lab, mk in (("independent", "independent-particle", "s"),
                               ("spectral", "low-l spectrum, uncorrected", "^")):
             ax.plot(k[f] + 0.5, np.array(t[name]["pooled"]["ratio"])[f], mk + "--", label=lab)
-        for name, lab, mk in (("spectral_corrected_cv", "spectrum x g, cross-validated", "o"),):
+        for name, lab, mk in (("independent_corrected_cv", "independent x g (the error model), out of fold", "o"),):
             for sub, ls in (("inflation_10", ":"), ("inflation_30", "-.")):
                 if sub in t[name]:
                     ax.plot(k[f] + 0.5, np.array(t[name][sub]["ratio"])[f], mk + ls, ms=3, alpha=0.6,
@@ -325,7 +325,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="wall exclusions to compare [lj length]")
     ap.add_argument("--degree", type=int, default=2,
                     help="degree of the polynomial of log g(x) in the tables")
+    ap.add_argument("--figure-only", action="store_true",
+                    help="redraw the figure from the JSON written by an earlier run")
     args = ap.parse_args(argv)
+    if args.figure_only:
+        saved = json.loads(args.out.read_text())["by_wall_exclusion"]
+        figure({f"wall exclusion {k} lj length": v for k, v in saved.items()}, args.out.with_suffix(".png"))
+        return 0
     CORRECTION_DEGREE = args.degree
     results = {}
     payload: dict = {
