@@ -71,7 +71,7 @@ def test_profile_and_fit_cli(dumps):
     assert ds["count"].attrs["units"] == "dimensionless"
     assert ds.attrs["r_out"] == R_OUT and ds.attrs["r_in"] == R_IN
     assert ds.attrs["shell_width"] == 1.0 and ds.attrs["r_out_estimated"] == 0
-    assert int(ds["count"].sum()) == 3999
+    assert int(ds["count"].sum()) + ds.attrs["n_wall_excluded"] == 3999  # the wall layer is left out
     for c in ("centre_x", "centre_y", "centre_z"):
         assert ds.attrs[c] == 0.0
 
