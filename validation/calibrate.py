@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         run_dirs = run_dirs[:: max(1, len(run_dirs) // args.max_runs)][: args.max_runs]
     wx = DEFAULT_WALL_EXCLUSION
     fits: list[dict] = []
-    check: dict = collections.defaultdict(lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": []})
+    check: dict = collections.defaultdict(lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": [],
+                                                   "model_var": []})
     for n_run, run_dir in enumerate(run_dirs):
         record, rd = load_run(run_dir)
         r_out = float(record["derived"]["r_out"])
@@ -110,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         keep = rd.r <= r_out - wx
         residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
         check[point]["seed_means"].append(shell_means(rd, edges, keep))
+        # the error model's variance of this run: both scatters are measured in its units
+        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
+        check[point]["model_var"].append(np.diag(real["d_r_cov"].to_numpy()))
         # shell-mean variance of the surrogates of this run (classical truth, no fit)
         truth0 = classical_truth(amp, r_out)
         for key, factor in (("sur_var", SPECTRAL_CORRECTION), ("sur_var_plain", None)):
@@ -134,25 +138,35 @@ def main(argv: list[str] | None = None) -> int:
         if n_run % 10 == 0:
             print(f"{n_run + 1}/{len(run_dirs)} runs, {time.time() - t0:.0f} s", flush=True)
 
-    # 1. surrogate shell-mean variance vs seed variance, pooled over points
+    # 1. surrogate shell-mean variance vs seed variance, both over the error model's variance:
+    #    seed: sum_p S_pk / v_pk / sum_p (n_p - 1); surrogate: mean over runs of var_sur / v
     n_sh = min(len(v) for c in check.values() for v in c["seed_means"])
-    num = {"sur_var": np.zeros(n_sh), "sur_var_plain": np.zeros(n_sh)}
-    den = np.zeros(n_sh)
+    seed_num = np.zeros(n_sh)
+    seed_dof = np.zeros(n_sh)
+    sur = {"sur_var": [], "sur_var_plain": []}
     for c in check.values():
         sm = np.array([v[:n_sh] for v in c["seed_means"]])
+        mv = np.array([v[:n_sh] for v in c["model_var"]])
         if len(sm) < 2:
             continue
-        seed_var = np.var(sm, axis=0, ddof=1)
-        ok = np.isfinite(seed_var) & (seed_var > 0)
-        for key in num:
-            sv = np.mean([v[:n_sh] for v in c[key]], axis=0)
-            num[key][ok] += np.where(ok, sv / np.where(ok, seed_var, 1), 0)[ok] * (len(sm) - 1)
-        den[ok] += len(sm) - 1
+        vbar = np.nanmean(mv, axis=0)
+        ok = np.isfinite(vbar) & np.all(np.isfinite(sm), axis=0)
+        seed_num[ok] += (np.sum((sm - sm.mean(0)) ** 2, axis=0) / vbar)[ok]
+        seed_dof[ok] += len(sm) - 1
+        for key in sur:
+            sur[key].append(np.where(ok, np.array([v[:n_sh] for v in c[key]]).mean(0) / vbar, np.nan))
     with np.errstate(invalid="ignore", divide="ignore"):
-        # mean over points of (surrogate variance / seed variance), weighted by seed dof;
-        # the seed variance in a denominator biases it up by (dof / (dof - 2)) per point
-        surrogate_check = {k: (v / den).tolist() for k, v in num.items()}
-    surrogate_check["seed_dof"] = den.tolist()
+        seed_rel = np.where(seed_dof > 0, seed_num / seed_dof, np.nan)
+        surrogate_check = {
+            "seed_variance_over_model": seed_rel.tolist(),
+            "surrogate_variance_over_model": np.nanmean(sur["sur_var"], axis=0).tolist(),
+            "surrogate_plain_flips_variance_over_model": np.nanmean(sur["sur_var_plain"], axis=0).tolist(),
+            "seed_dof": seed_dof.tolist(),
+        }
+        surrogate_check["surrogate_over_seed"] = (np.array(surrogate_check["surrogate_variance_over_model"])
+                                                  / seed_rel).tolist()
+        surrogate_check["surrogate_plain_flips_over_seed"] = (
+            np.array(surrogate_check["surrogate_plain_flips_variance_over_model"]) / seed_rel).tolist()
 
     # 2. rates
     by_truth = collections.defaultdict(list)
@@ -219,8 +233,9 @@ def main(argv: list[str] | None = None) -> int:
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(clean(out), indent=1) + "\n")
-    print("surrogate / seed shell-mean variance (scaled):", np.round(surrogate_check["sur_var"], 2))
-    print("surrogate / seed shell-mean variance (plain flips):", np.round(surrogate_check["sur_var_plain"], 2))
+    print("surrogate / seed shell-mean variance (scaled):", np.round(surrogate_check["surrogate_over_seed"], 2))
+    print("surrogate / seed shell-mean variance (plain flips):",
+          np.round(surrogate_check["surrogate_plain_flips_over_seed"], 2))
     for name, e in rates.items():
         print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),
               ("coverage %.3f +- %.3f" % (e["coverage"]["rate"], e["coverage"]["err"])) if "coverage" in e else "")
