@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         "commit": git_commit(),
         "error_model": ERROR_MODEL,
         "variance_correction": DEFAULT_CORRECTION,
-        "surrogate_shell_mean_correction": SPECTRAL_CORRECTION,
+        "surrogate_shell_mean_scaling": "none (plain sign flips); the scaled variant is only checked",
         "wall_exclusion": wx,
         "runs": len(run_dirs),
         "points": sorted({f"N={p[0]},k_n={p[1]:g},phi={p[2]:g},inflation={p[3]:g}" for p in check}),

@@ -15,15 +15,12 @@ replaces its signal by a known radial profile:
    solid angle, 1.05 sr each), randomly rotated for every surrogate; a cone
    spans all shells, so the radial correlation of the noise is kept.  With 12
    sectors there are 2**12 sign patterns before the rotation.
-4. **Match the shell-mean noise.** The flipped field's shell mean has the
-   variance of its sector sums, which for these packings is larger than the
-   seed-to-seed variance of a shell mean (the ``l = 0`` mode of the real field is
-   suppressed, see ``docs/error-model.md``).  Like the low-l spectrum estimate,
-   it is larger than the seed variance by the factor measured for that estimate,
-   so the surrogate's shell-mean deviation is scaled by
-   ``sqrt(g_spectral(r_mean / r_out))`` (``SPECTRAL_CORRECTION``;
-   ``shell_mean_factor=None`` skips this step).  validation/calibrate.py checks
-   the result against the seed scatter.
+4. **Shell-mean noise (optional).** ``shell_mean_factor`` scales each
+   shell's mean deviation by ``sqrt(g(r_mean / r_out))``; the default (None)
+   keeps the flipped field as it is.  Measured against the seed scatter
+   (validation/calibrate.py, docs/error-model.md), the plain flips give a
+   shell-mean variance of 0.6-1.8 (median 1.1) times the seed variance, while
+   scaling with ``SPECTRAL_CORRECTION`` gave 0.4-0.8; so no scaling.
 5. **Truth.** A known profile ``truth(r)`` is added at every particle's radius.
 
 All functions are pure (the random generator is an argument).  Lengths in lj length.
@@ -40,7 +37,7 @@ from numpy.typing import NDArray
 
 from kappamap.models import classical_basis
 from kappamap.profile import RadialDisplacement
-from kappamap.shellnoise import SPECTRAL_CORRECTION, real_harmonics, variance_factor
+from kappamap.shellnoise import real_harmonics, variance_factor
 
 __all__ = ["SECTOR_DIRECTIONS", "sector_index", "classical_amplitude", "clean_residual", "surrogate"]
 
@@ -149,7 +146,7 @@ def surrogate(
     r_out: float,
     rng: np.random.Generator,
     *,
-    shell_mean_factor: tuple[float, ...] | None = SPECTRAL_CORRECTION,
+    shell_mean_factor: tuple[float, ...] | None = None,
 ) -> RadialDisplacement:
     """One surrogate run: known truth plus the sign-flipped real residual.
 
