@@ -427,9 +427,15 @@ def profile_dataset(
             f"r_out = {float(r_out):.6g} lj length leaves {n_outside} of {len(rd.r)} particles beyond "
             f"the outermost shell (farthest at r = {float(rd.r.max()):.6g} lj length); pass the wall "
             "radius (run.json derived.r_out) or omit it to estimate it from the before dump")
-    return profile_from_radial(rd, float(r_out), shell_width=shell_width, centre_id=centre_id,
-                               slab_half_width=slab_half_width, wall_exclusion=wall_exclusion,
-                               r_out_estimated=estimated)
+    ds = profile_from_radial(rd, float(r_out), shell_width=shell_width, centre_id=centre_id,
+                             slab_half_width=slab_half_width, wall_exclusion=wall_exclusion,
+                             r_out_estimated=estimated)
+    ds.attrs.update(
+        centre_id_source=centre_source,
+        before_frame=b.frame, before_n_frames=b.n_frames, before_timestep=b.timestep,
+        after_frame=a.frame, after_n_frames=a.n_frames, after_timestep=a.timestep,
+    )
+    return ds
 
 
 def profile_from_radial(
@@ -513,9 +519,7 @@ def profile_from_radial(
             "r_in_before": rd.r_in_before,
             "shell_width": float(shell_width),
             "centre_id": int(centre_id),
-            "centre_id_source": centre_source,
-            "before_frame": b.frame, "before_n_frames": b.n_frames, "before_timestep": b.timestep,
-            "after_frame": a.frame, "after_n_frames": a.n_frames, "after_timestep": a.timestep,
+            "centre_id_source": "argument",
             "centre_x": float(rd.centre[0]),
             "centre_y": float(rd.centre[1]),
             "centre_z": float(rd.centre[2]),
