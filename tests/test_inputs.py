@@ -223,6 +223,10 @@ def test_number_types_do_not_change_the_fingerprint():
     assert normalise_protocol(as_int)["gamma_n"] == 500.0 and isinstance(
         normalise_protocol(as_int)["gamma_n"], float)
     assert isinstance(normalise_protocol(as_float_steps)["max_steps_pack"], int)
+    # nested blocks follow their own sub-schema (the FIRE settings)
+    fire_int = {**sim, "fire": {**sim["fire"], "tmax": 4, "delaystep": 20.0}}
+    assert protocol_id(fire_int) == protocol_id(sim)
+    assert protocol_id({**sim, "fire": {**sim["fire"], "tmax": 5.0}}) != protocol_id(sim)
     # the default config's fingerprint is the one it had before normalisation (no rerun of old results)
     raw = json.dumps({k: sim[k] for k in sorted(sim)}, sort_keys=True)
     assert protocol_id(sim) == hashlib.sha256(raw.encode()).hexdigest()[:8]

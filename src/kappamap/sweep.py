@@ -214,28 +214,32 @@ def _extra_cell(path: Path, line_no: int, name: str, cell: str, rule: Mapping[st
     return value
 
 
-def normalise_protocol(simulation: Mapping[str, Any], types: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def normalise_protocol(simulation: Mapping[str, Any], schema: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """``simulation`` with every value in its schema type: ``500`` -> ``500.0`` for a number,
     ``2000000.0`` -> ``2000000`` for an integer, so equal physics gives equal fingerprints.
+    Nested blocks (``fire:``) are normalised by their own sub-schema.
 
     Parameters
     ----------
     simulation : mapping
         The ``simulation:`` section of the config.
-    types : mapping, optional
-        Key -> JSON-schema ``type`` (a name or a list of names); by default those
-        of ``simulation`` in ``workflow/schemas/config.schema.yaml``.
+    schema : mapping, optional
+        JSON schema of ``simulation`` (with ``properties``); by default that of
+        ``workflow/schemas/config.schema.yaml``.
     """
-    if types is None:
+    if schema is None:
         from kappamap.config import SCHEMA
 
-        props = yaml.safe_load(Path(SCHEMA).read_text())["properties"]["simulation"]["properties"]
-        types = {k: v.get("type") for k, v in props.items()}
+        schema = yaml.safe_load(Path(SCHEMA).read_text())["properties"]["simulation"]
+    props = schema.get("properties", {})
     out: dict[str, Any] = {}
     for key, value in simulation.items():
-        kind = types.get(key)
+        sub = props.get(key, {})
+        kind = sub.get("type")
         kinds = set(kind) if isinstance(kind, list) else {kind}
-        if isinstance(value, bool) or value is None:
+        if isinstance(value, Mapping):
+            out[key] = normalise_protocol(value, sub)
+        elif isinstance(value, bool) or value is None:
             out[key] = value
         elif "integer" in kinds and isinstance(value, float) and value.is_integer():
             out[key] = int(value)
