@@ -26,14 +26,18 @@ def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
         f"Fits are generalised least squares with each run's shell covariance (diagonal d_r_sem where a profile "
         f"has none); a point's seeds are fitted jointly with one kappa2. delta_bic = BIC(classical) - "
         f"BIC(screened), the screened model having one parameter (kappa2) more. If delta_bic > "
-        f"{delta_bic_anomalous:g} (strong evidence, Kass & Raftery 1995) and kappa is resolved inside the "
+        f"{delta_bic_anomalous:g} and kappa is resolved inside the "
         f"search range: anomalous when kappa2 > 0 (dipole screening), fast-decay when kappa2 < 0 (the profile "
         f"decays faster than the classical 1/r^2; not screening, not counted as anomalous). Quasi-elastic if "
         f"delta_bic < {delta_bic_quasi_elastic:g} and the classical fit is acceptable (chi-square p-value "
         f">= {p_accept_classical:g} with the same error scale); undetermined otherwise, or when the signal is "
         f"below {min_signal_snr:g} sigma, or too few shells are usable. Errors are scaled up by sqrt(chi2/dof) "
         f"of the screened fit when that exceeds 1. kappa intervals are profile-likelihood (Delta chi2 = 1) "
-        f"intervals, asymmetric near kappa = 0."
+        f"intervals, asymmetric near kappa = 0. Calibration of a single run at N = 4000 on real-noise "
+        f"surrogates (docs/error-model.md): with delta_bic > 8, 1.4 +- 0.7 % of classical truths are called "
+        f"anomalous and 52, 87 and 93 % of screened truths with kappa = 0.3, 0.5 and 0.8 per lj length are "
+        f"detected; the kappa interval covers the truth in 53-58 % of surrogates, below its nominal 68 %. "
+        f"The joint fit of a point's seeds has not been calibrated on nulls."
     )
 
 

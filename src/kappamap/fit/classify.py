@@ -41,8 +41,10 @@ __all__ = [
     "DELTA_BIC_ANOMALOUS", "DELTA_BIC_QUASI_ELASTIC", "P_ACCEPT_CLASSICAL", "MIN_SIGNAL_SNR",
 ]
 
-#: delta_bic above which kappa2 != 0 is strongly preferred ("strong", 2 ln B > 6, Kass & Raftery 1995).
-DELTA_BIC_ANOMALOUS = 6.0
+#: delta_bic above which kappa2 != 0 is strongly preferred.  Calibrated on real-noise nulls
+#: (validation/calibrate.py, docs/error-model.md): on 288 classical surrogates of the 96 real
+#: N = 4000 runs, 8 gives 1.4 +- 0.7 % false "anomalous" (6, Kass & Raftery's "strong": 2.4 +- 0.9 %).
+DELTA_BIC_ANOMALOUS = 8.0
 #: delta_bic below which screening is "not worth more than a bare mention" (Kass & Raftery 1995).
 DELTA_BIC_QUASI_ELASTIC = 2.0
 #: smallest chi2 p-value of an acceptable classical fit (same error scale as the evidence).
