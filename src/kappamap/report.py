@@ -37,7 +37,8 @@ def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
         f"surrogates (docs/error-model.md): with delta_bic > 8, 1.4 +- 0.7 % of classical truths are called "
         f"anomalous and 52, 87 and 93 % of screened truths with kappa = 0.3, 0.5 and 0.8 per lj length are "
         f"detected; the kappa interval covers the truth in 53-58 % of surrogates, below its nominal 68 %. "
-        f"The joint fit of a point's seeds has not been calibrated on nulls."
+        f"The joint fit of a point's 8 seeds (validation/calibrate_joint.py, 384 nulls): 1.6 +- 0.6 % false "
+        f"anomalous, power 97-100 % at kappa >= 0.3 per lj length, interval coverage 47-62 %."
     )
 
 
