@@ -93,3 +93,16 @@ def test_invalid_pressures_are_left_out():
     result = crossover_pressure(p, [True, True, True, True, False, False], n_boot=50)
     assert result.n_runs == 4
     assert result.n_points == 2
+
+
+def test_the_batched_bootstrap_fit_equals_the_single_fit_row_by_row():
+    from kappamap.crossover import _logistic_fit_batch
+
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-4, -2, (20, 60))
+    y = rng.random((20, 60)) < 1 / (1 + np.exp(2.5 * (x + 3)))
+    a, b = _logistic_fit_batch(x, y.astype(float), ridge=1e-3)
+    for row in range(20):
+        a1, b1 = logistic_fit(x[row], y[row], ridge=1e-3)
+        assert a[row] == pytest.approx(a1, abs=1e-7)
+        assert b[row] == pytest.approx(b1, abs=1e-7)

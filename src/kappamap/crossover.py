@@ -203,11 +203,10 @@ def crossover_pressure(
     if n_boot <= 0:
         return CrossoverResult(**result, reason="; ".join(reasons))
     rng = np.random.default_rng(seed)
-    members = [np.flatnonzero(group == g) for g in range(n_points)]
-    stars = np.empty(n_boot)
-    for k in range(n_boot):
-        idx = np.concatenate([rng.choice(m, size=len(m), replace=True) for m in members])
-        stars[k] = _censored_crossing(x[idx], y[idx], slope, x_lo, x_hi, ridge)
+    # stratified resampling: every replica draws each point's runs with replacement
+    idx = np.concatenate([m[rng.integers(0, len(m), size=(n_boot, len(m)))]
+                          for m in (np.flatnonzero(group == g) for g in range(n_points))], axis=1)
+    stars = _censored_crossings(x[idx], y[idx], slope, x_lo, x_hi, ridge)
     outside = float(np.mean(~np.isfinite(stars)))
     ordered = stars[~np.isnan(stars)]
     tail = (1.0 - level) / 2.0
@@ -223,9 +222,40 @@ def crossover_pressure(
                            outside_fraction=outside, reason="; ".join(reasons))
 
 
-def _censored_crossing(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi: float,
-                       ridge: float) -> float:
-    """log10 P*/k_n of one bootstrap replica, censored to the sampled range.
+def _logistic_fit_batch(x: NDArray, y: NDArray, ridge: float, max_iter: int = 50) -> tuple[NDArray, NDArray]:
+    """:func:`logistic_fit` of every row of ``x``, ``y`` (shape (n_replicas, n)) at once.
+
+    Newton iterations on all rows together; returns the intercepts and slopes, shape (n_replicas,).
+    """
+    x0 = x.mean(axis=1, keepdims=True)
+    xs = x.std(axis=1, keepdims=True)
+    xs = np.where(xs > 0, xs, 1.0)
+    u = (x - x0) / xs
+    penalty = ridge / (xs[:, 0] ** 2)
+    beta = np.zeros((x.shape[0], 2))
+    for _ in range(max_iter):
+        eta = beta[:, :1] + beta[:, 1:] * u
+        prob = 0.5 * (1.0 + np.tanh(0.5 * eta))
+        weight = prob * (1.0 - prob)
+        resid = y - prob
+        grad = np.stack([resid.sum(axis=1), (resid * u).sum(axis=1) - penalty * beta[:, 1]], axis=1)
+        h00 = weight.sum(axis=1) + 1e-12
+        h01 = (weight * u).sum(axis=1)
+        h11 = (weight * u * u).sum(axis=1) + penalty + 1e-12
+        det = h00 * h11 - h01 * h01
+        step = np.stack([(h11 * grad[:, 0] - h01 * grad[:, 1]) / det,
+                         (h00 * grad[:, 1] - h01 * grad[:, 0]) / det], axis=1)
+        beta = beta + step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    b = beta[:, 1] / xs[:, 0]
+    a = beta[:, 0] - b * x0[:, 0]
+    return a, b
+
+
+def _censored_crossings(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi: float,
+                        ridge: float) -> NDArray:
+    """log10 P*/k_n of every bootstrap replica (rows of ``x``, ``y``), censored to the sampled range.
 
     A crossover beyond the sampled pressures is +inf or -inf on the side where it
     lies (so it counts in the quantiles as lying beyond that end); a replica whose
@@ -233,18 +263,15 @@ def _censored_crossing(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi: 
     gives NaN (left out of the quantiles, counted in ``outside_fraction``).
     """
     falling = slope < 0  # anomalous at low pressure
-    if y.all() or not y.any():
-        # one class only: the crossover lies beyond the end where the other class would start
-        high_side = y.all() == falling
-        return math.inf if high_side else -math.inf
-    x_star, b = _crossing(x, y.astype(float), ridge)
-    if not math.isfinite(x_star) or np.sign(b) != np.sign(slope):
-        return _NAN
-    if x_star > x_hi:
-        return math.inf
-    if x_star < x_lo:
-        return -math.inf
-    return x_star
+    all_one, all_zero = y.all(axis=1), ~y.any(axis=1)
+    a, b = _logistic_fit_batch(x, y.astype(float), ridge)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        star = np.where(b != 0, -a / b, np.nan)
+    star = np.where(np.sign(b) != np.sign(slope), np.nan, star)
+    star = np.where(star > x_hi, np.inf, np.where(star < x_lo, -np.inf, star))
+    # one class only: the crossover lies beyond the end where the other class would start
+    one_class = np.where(all_one == falling, np.inf, -np.inf)
+    return np.where(all_one | all_zero, one_class, star)
 
 
 CURVE_DIMS = ("n_atoms", "k_n", "drag_ratio", "inflation")
