@@ -87,7 +87,7 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
                     ax.add_patch(_hatch(ix, iy))
         ax.set_xticks(range(len(cell.k_n)), [_label(v) for v in cell.k_n.values])
         ax.set_yticks(range(len(cell.phi)), [_label(v) for v in cell.phi.values])
-        ax.set_xlabel("k_n [lj force / lj length^1.5]")
+        ax.set_xlabel("k_n [lj pressure]")
         ax.set_ylabel("phi [dimensionless]")
         ax.set_title(f"N = {int(n)}, drag ratio {d:g}, inflation {infl:g} %", fontsize=9)
     if image is not None:

@@ -14,7 +14,7 @@ properties:
     maximum: 10000000
   k_n:
     description: Hertz contact stiffness K_n (pairs and wall).
-    unit: "lj force / lj length^1.5"
+    unit: "lj pressure"
     type: number
     exclusiveMinimum: 0
   phi:
