@@ -65,7 +65,7 @@ def test_report_images_all_decode_in_chromium(chromium, tiny_sweep, tmp_path):
     images = probe(chromium, results)
     embedded = [i for i in images if i["src"] == "data:"]
     gallery = [i for i in images if i["src"] != "data:"]
-    assert len(embedded) == 3 and len(gallery) == 8  # phase map, ensembles, scatter; one per run
+    assert len(embedded) == 4 and len(gallery) == 8  # crossover, phase map, ensembles, scatter; one per run
     assert all(i["ok"] for i in images), [i for i in images if not i["ok"]]
     # the gallery is relative to the page: the copied directory is self-contained
     assert all(i["src"].startswith("runs/") for i in gallery)

@@ -127,13 +127,17 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         assert (summary.n_seeds.values == 2).all()
         assert "ensemble_d_r" in summary and summary.attrs["ensemble_sem_method"] == "pooled"
         assert set(np.unique(summary.response.values)) <= {0, 1, 2, 3}
+        # one crossover per curve (N, k_n, drag, inflation); the tiny sweep has one phi, so none inside it
+        assert summary.p_star.dims == ("n_atoms", "k_n", "drag_ratio", "inflation")
+        assert np.isnan(summary.p_star.values).all()
+        assert all("pressure point" in str(r) or "no crossover" in str(r) for r in summary.p_star_reason.values.ravel())
     page = (tiny_sweep / "results" / "report.html").read_text()
     assert len(page) > 10_000
     # the gallery links every run's figure by a path that resolves from the page, labelled with units
     links = re.findall(r'<a href="([^"]+profile\.png)"', page)
     assert len(links) == 8 and all((tiny_sweep / "results" / link).exists() for link in links)
     assert page.count("k_n = 2000 lj pressure") + page.count("k_n = 200000 lj pressure") >= 8
-    for name in ("phase_map", "ensemble_profiles", "kappa_scatter"):
+    for name in ("crossover", "phase_map", "ensemble_profiles", "kappa_scatter"):
         for suffix in (".png", ".pdf"):
             assert (tiny_sweep / "results" / (name + suffix)).stat().st_size > 1000, name + suffix
 
@@ -144,7 +148,7 @@ def test_snakemake_report_holds_the_phase_map_and_labelled_run_figures(tiny_swee
         names = archive.namelist()
         report_text = "".join(archive.read(n).decode(errors="ignore") for n in names
                               if n.endswith((".html", ".js")))
-    for figure in ("phase_map.png", "ensemble_profiles.png", "kappa_scatter.png"):
+    for figure in ("crossover.png", "phase_map.png", "ensemble_profiles.png", "kappa_scatter.png"):
         assert any(n.endswith(figure) for n in names), figure
     assert sum(n.endswith("profile.png") for n in names) == 8
     for label in ("Phase map", "Runs", "inflation [%]", "k_n [lj pressure]"):
