@@ -1,6 +1,6 @@
 # Default sweep of kappamap: a small crossover map that runs in about 15 minutes
 # with `make sweep` (see docs/performance.md).  Every key, its unit and
-# its default are documented in workflow/schemas/config.schema.yaml and config/README.md.
+# its default are documented in src/kappamap/schemas/config.schema.yaml and config/README.md.
 # Numbers in YAML: write 2.0e+5 or 200000 (PyYAML reads "2e5" as a string).
 
 sweep:

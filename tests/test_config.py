@@ -9,7 +9,7 @@ from snakemake.utils import validate
 
 from conftest import REPO
 
-SCHEMA_PATH = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+SCHEMA_PATH = str(REPO / "src" / "kappamap" / "schemas" / "config.schema.yaml")
 SCHEMA = yaml.safe_load(open(SCHEMA_PATH).read())
 
 

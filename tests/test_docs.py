@@ -27,7 +27,7 @@ def test_layout_lists_every_module():
     listed = set(re.findall(r"`(\w+)`", layout))
     modules = {p.stem for p in (REPO / "src" / "kappamap").glob("*.py")} - {"__init__"}
     assert modules <= listed, sorted(modules - listed)
-    for directory in ("workflow/rules", "src/kappamap/templates", "workflow/schemas", "scripts", "profiles"):
+    for directory in ("workflow/rules", "src/kappamap/templates", "src/kappamap/schemas", "scripts", "profiles"):
         for path in (REPO / directory).iterdir():
             if path.suffix in (".smk", ".in", ".yaml") or path.is_dir():
                 assert path.name.split(".")[0] in layout or path.name in layout, path

@@ -278,8 +278,8 @@ def test_extra_points_good_table_and_bad_columns(tmp_path):
 
 
 def test_extra_points_schema_matches_the_sweep_schema():
-    config = yaml.safe_load((REPO / "workflow" / "schemas" / "config.schema.yaml").read_text())
-    rows = yaml.safe_load((REPO / "workflow" / "schemas" / "extra_points.schema.yaml").read_text())
+    config = yaml.safe_load((REPO / "src" / "kappamap" / "schemas" / "config.schema.yaml").read_text())
+    rows = yaml.safe_load((REPO / "src" / "kappamap" / "schemas" / "extra_points.schema.yaml").read_text())
     sweep = config["properties"]["sweep"]["properties"]
     assert set(rows["properties"]) == set(RUN_KEYS) == set(rows["required"])
     for key, rule in rows["properties"].items():

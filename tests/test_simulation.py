@@ -260,7 +260,7 @@ def test_atom_shortfall_fails_the_run_loudly(tiny_pack, tmp_path):
     assert "ERROR: kappamap: LAMMPS holds" in (tmp_path / "log.lammps").read_text()
 
 
-SCHEMA_PATH = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+SCHEMA_PATH = str(REPO / "src" / "kappamap" / "schemas" / "config.schema.yaml")
 
 
 def test_pack_params_from_validated_config():

@@ -9,6 +9,7 @@ run list and the protocol directory match what the workflow computes.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +18,8 @@ import yaml
 
 from kappamap.files import InputError, load_yaml
 
-REPO = Path(__file__).resolve().parents[2]
-SCHEMA = REPO / "workflow" / "schemas" / "config.schema.yaml"
+SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "config.schema.yaml"))
+"""The config schema (package data of kappamap): description, unit, default and range of every key."""
 DEFAULT_CONFIG = Path("config") / "config.yaml"
 """The base config, relative to the working directory, as the Snakefile's ``configfile:``."""
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+from importlib import resources
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -24,7 +25,7 @@ import yaml
 
 from kappamap.files import InputError, check_text_file
 
-EXTRA_POINTS_SCHEMA = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "extra_points.schema.yaml"
+EXTRA_POINTS_SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "extra_points.schema.yaml"))
 """Schema of one row of the ``extra_points`` TSV."""
 DEFAULT_MAX_RUNS = 20_000
 """Default of ``sweep.max_runs``: larger sweeps are refused before the DAG is built."""
@@ -148,7 +149,7 @@ def read_extra_points(path: str | Path | None, schema_path: str | Path = EXTRA_P
 
     The file has a header line naming the columns ``RUN_KEYS`` (any order) and
     one run per line; ``#`` starts a comment line.  Every cell is checked
-    against ``workflow/schemas/extra_points.schema.yaml`` (type and range).
+    against ``src/kappamap/schemas/extra_points.schema.yaml`` (type and range).
 
     Returns
     -------
@@ -225,7 +226,7 @@ def normalise_protocol(simulation: Mapping[str, Any], schema: Mapping[str, Any] 
         The ``simulation:`` section of the config.
     schema : mapping, optional
         JSON schema of ``simulation`` (with ``properties``); by default that of
-        ``workflow/schemas/config.schema.yaml``.
+        ``src/kappamap/schemas/config.schema.yaml``.
     """
     if schema is None:
         from kappamap.config import SCHEMA

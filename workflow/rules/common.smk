@@ -7,6 +7,7 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
+from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
 from kappamap.sweep import (
@@ -21,7 +22,7 @@ from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 min_version("9.0")
 
 
-validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+validate(config, schema=str(SCHEMA), set_default=True)
 # 500 and 500.0 are the same physics: one fingerprint, one set of params
 config["simulation"] = normalise_protocol(config["simulation"])
 

@@ -84,7 +84,7 @@ properties:
     description: >
       Optional TSV of extra runs for irregular sweeps, one run per row with columns
       n_atoms, k_n, phi, drag_ratio, seed, inflation (units as in `sweep`); '' for none.
-      Each row is validated against workflow/schemas/extra_points.schema.yaml.
+      Each row is validated against src/kappamap/schemas/extra_points.schema.yaml.
     unit: "-"
     type: string
     default: ""
