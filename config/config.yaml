@@ -17,6 +17,7 @@ extra_points: ""                        # optional TSV of irregular extra runs
 simulation:
   protocol: fire                        # or damped-md (the paper's literal protocol)
   fire:                                 # min_style fire settings (docs/relaxation.md)
+    timestep_factor: 0.2236             # FIRE step = 0.2236 sqrt(m / k_n) lj time
     tmax: 4.0
     dmax: 0.1                           # lj length
     delaystep: 20

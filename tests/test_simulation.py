@@ -180,7 +180,7 @@ def test_fire_wall_callback_equals_gran_hertz_and_wall_gran_region(tiny_pack, tm
     p = PackParams(**record["parameters"])
     variables = {"data": pack_dir / "state.data", "inflated_diameter": 1.3, "k_n": p.k_n,
                  "gamma_n": p.gamma_n, "gamma_drag": p.gamma_drag, "dt": p.dt, "thermo_every": 1000,
-                 "r_out": p.r_out, "kappamap_dir": TEMPLATES, "fire_tmax": 4.0, "fire_dmax": 0.1,
+                 "r_out": p.r_out, "kappamap_dir": TEMPLATES, "fire_dt": p.fire_dt, "fire_tmax": 4.0, "fire_dmax": 0.1,
                  "fire_delaystep": 20, "fire_vdfmax": 1000, "fire_integrator": "eulerimplicit"}
     args = ["-screen", "none", "-log", "none", "-nocite"]
     for name, value in variables.items():

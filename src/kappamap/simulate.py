@@ -33,6 +33,7 @@ from .contacts import (
 )
 from .dump import Dump, read_dump
 from .geometry import (
+    MASS,
     SMALL_RADIUS,
     auto_timestep,
     contact_damping_ratio,
@@ -68,6 +69,9 @@ class FireSettings:
 
     Attributes
     ----------
+    timestep_factor : float
+        Initial FIRE time step over sqrt(m / k_n) (dimensionless): FIRE's path is then the
+        same at every k_n, since the static equilibrium does not depend on k_n.
     tmax : float
         Largest time step over the initial one (dimensionless); LAMMPS's default 10 stalls here.
     dmax : float
@@ -82,6 +86,7 @@ class FireSettings:
         Iteration limit of each FIRE relaxation; reaching it gives converged = false.
     """
 
+    timestep_factor: float = 0.2236
     tmax: float = 4.0
     dmax: float = 0.1
     delaystep: int = 20
@@ -194,6 +199,11 @@ class PackParams:
         return self.timestep if self.timestep else auto_timestep(self.k_n, self.gamma_n)
 
     @property
+    def fire_dt(self) -> float:
+        """Initial FIRE time step [lj time]: ``fire.timestep_factor * sqrt(m / k_n)``."""
+        return float(self.fire.timestep_factor) * math.sqrt(MASS / self.k_n)
+
+    @property
     def gamma_drag(self) -> float:
         """``fix viscous`` coefficient [lj mass / lj time]."""
         return drag_coefficient(self.drag_ratio, self.k_n)
@@ -209,7 +219,7 @@ def _common_variables(p: PackParams, out: Path, templates: Path, max_steps: int)
     }
     if p.protocol == "fire":
         variables.update({
-            "fire_tmax": float(p.fire.tmax), "fire_dmax": float(p.fire.dmax),
+            "fire_dt": p.fire_dt, "fire_tmax": float(p.fire.tmax), "fire_dmax": float(p.fire.dmax),
             "fire_delaystep": int(p.fire.delaystep), "fire_vdfmax": int(p.fire.vdfmax),
             "fire_integrator": p.fire.integrator, "max_evals": 10 * int(max_steps),
         })
@@ -358,7 +368,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
         "protocol": p.protocol,
         "parameters": asdict(p),
         "derived": {
-            "r_out": p.r_out, "n_small": n_small, "n_large": n_large, "dt": p.dt,
+            "r_out": p.r_out, "n_small": n_small, "n_large": n_large, "dt": p.dt, "fire_dt": p.fire_dt if p.protocol == "fire" else None,
             "gamma_drag": p.gamma_drag,
             "contact_damping_ratio": contact_damping_ratio(p.gamma_n, p.k_n),
             "contact_damping_ratio_typical": contact_damping_ratio(

@@ -111,8 +111,19 @@ properties:
         additionalProperties: false
         default: {}
         properties:
+          timestep_factor:
+            description: >
+              Initial FIRE time step over sqrt(m / k_n). The static equilibrium does not depend
+              on k_n, so scaling the FIRE step with sqrt(m / k_n) makes its path the same at
+              every k_n. 0.2236 is the 0.005 lj time measured best at k_n = 2000; at k_n = 2e5 it
+              took 5.4x fewer iterations than the MD time step (docs/relaxation.md).
+            unit: dimensionless
+            type: number
+            exclusiveMinimum: 0
+            maximum: 2.0
+            default: 0.2236
           tmax:
-            description: Largest FIRE time step over the initial one (the time step of `timestep`); LAMMPS's default 10 stalled here.
+            description: Largest FIRE time step over the initial one (timestep_factor sqrt(m / k_n)); LAMMPS's default 10 stalled here.
             unit: dimensionless
             type: number
             minimum: 1.0
