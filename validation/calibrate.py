@@ -27,7 +27,6 @@ import argparse
 import collections
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -41,8 +40,10 @@ from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial
 from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
 from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_commit, write_results  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
 KAPPAS = (0.3, 0.5, 0.8)
 THRESHOLDS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0)
 TARGET_FALSE_ANOMALOUS = 0.02
@@ -69,15 +70,6 @@ def binomial(k: int, n: int) -> dict:
             "err": math.sqrt(p * (1 - p) / n) if n else math.nan}
 
 
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True).stdout.strip()
-        return out + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,19 +212,8 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": time.time() - t0,
     }
 
-    def clean(o):
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        if isinstance(o, np.generic):
-            return clean(o.item())
-        return o
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(clean(out), indent=1) + "\n")
+    write_results(args.out, out)
     print("surrogate / seed shell-mean variance (scaled):", np.round(surrogate_check["surrogate_over_seed"], 2))
     print("surrogate / seed shell-mean variance (plain flips):",
           np.round(surrogate_check["surrogate_plain_flips_over_seed"], 2))

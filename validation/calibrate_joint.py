@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import sys
 import time
@@ -34,7 +33,8 @@ from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
 from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from calibrate import KAPPAS, THRESHOLDS, binomial, git_commit, load_run  # noqa: E402
+from calibrate import KAPPAS, THRESHOLDS, binomial, load_run  # noqa: E402
+from common import git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -107,8 +107,7 @@ def main(argv: list[str] | None = None) -> int:
            "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "points": len(points),
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
            "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1, default=lambda o: None) + "\n")
+    write_results(args.out, out)
     for name, e in rates.items():
         print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),
               ("coverage %.3f +- %.3f" % (e["coverage"]["rate"], e["coverage"]["err"])) if "coverage" in e else "")

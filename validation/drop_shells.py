@@ -18,7 +18,6 @@ import argparse
 import collections
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -29,19 +28,12 @@ from kappamap.fit import fit_dataset
 from kappamap.profile import profile_from_radial, radial_displacement
 from kappamap.shellnoise import ERROR_MODEL
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_commit, write_results  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
 
 
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True).stdout.strip()
-        return out + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,18 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wall exclusion {wx:g} lj length: classes {dict(classes)}; {changed_runs} of {len(cache)} runs "
               f"change class when one shell is dropped; by shell {dict(flips_by_shell)}; median "
               f"delta_bic range {entry['median_delta_bic_range_over_drops']:.2f}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
 
-    def clean(o):
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
 
-    args.out.write_text(json.dumps(clean(out), indent=1) + "\n")
+    write_results(args.out, out)
     return 0
 
 

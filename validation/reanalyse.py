@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,7 +28,8 @@ from kappamap.phasemap import build_phase_map, build_summary, read_records, writ
 from kappamap.report import (crossover_figure, ensemble_profiles_figure, kappa_scatter_figure,
                              phase_map_figure, save_figure)
 
-REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_commit  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                       ("ensemble_profiles", ensemble_profiles_figure(summary)),
                       ("kappa_scatter", kappa_scatter_figure(phase_map, summary))):
         save_figure(fig, args.out / f"{name}.png")
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    commit = git_commit()
     protocols = sorted({Path(r).relative_to(args.out / "runs").parts[0] for r in results})
     (args.out / "provenance.json").write_text(json.dumps({
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": commit, "runs": len(records),

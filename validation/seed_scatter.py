@@ -34,7 +34,6 @@ import argparse
 import collections
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -45,6 +44,9 @@ from kappamap.dump import read_dump
 from kappamap.models import classical_basis
 from kappamap.profile import radial_displacement, shell_average
 from kappamap.shellnoise import ERROR_MODEL, shell_covariance, variance_factor
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -192,15 +194,6 @@ def collect(runs_dir: Path, wall_exclusion: float) -> dict:
     return groups
 
 
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True).stdout.strip()
-        return out + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def analyse(groups: dict, n_shells: int) -> dict:
@@ -355,20 +348,9 @@ def main(argv: list[str] | None = None) -> int:
         results[label] = res
         payload["by_wall_exclusion"][f"{wx:g}"] = res
         print_table(res, label)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
 
-    def clean(o):
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        if isinstance(o, np.generic):
-            return clean(o.item())
-        return o
 
-    args.out.write_text(json.dumps(clean(payload), indent=1) + "\n")
+    write_results(args.out, payload)
     figure(results, args.out.with_suffix(".png"))
     print(f"\nwrote {args.out} and {args.out.with_suffix('.png')}")
     return 0

@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
 from .fit.search import shell_basis
 from .phasemap import RESPONSE_CODES
+from .plots import _robust_limits
 
 
 def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
@@ -153,7 +154,7 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
         ax_ratio.axhline(1.0, color="tab:blue", lw=1.0, label="classical")
         ax_res.axhspan(-1, 1, color="0.9", zorder=0)
         ax_res.axhline(0.0, color="0.5", lw=0.5)
-        ax_ratio.set_ylim(*_ratio_limits(ax_ratio))
+        ax_ratio.set_ylim(*_robust_limits(ax_ratio))
         for ax in (ax_ratio, ax_res):
             ax.set_xlabel("r [lj length]", fontsize=8)
             ax.set_xlim(0, r_out * 1.02 if np.isfinite(r_out) else None)
@@ -165,14 +166,6 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
     return fig
 
 
-def _ratio_limits(ax) -> tuple[float, float]:
-    ys = np.concatenate([np.asarray(line.get_ydata(), float) for line in ax.get_lines()] or [np.array([1.0])])
-    ys = ys[np.isfinite(ys)]
-    if not len(ys):
-        return 0.0, 2.0
-    lo, hi = np.percentile(ys, [3, 97])
-    pad = 0.15 * max(hi - lo, 0.2)
-    return float(min(lo, 1.0) - pad), float(max(hi, 1.0) + pad)
 
 
 SCATTER_AXES = (
