@@ -204,3 +204,68 @@ def test_old_records_with_negative_kappa2_count_as_fast_decay():
     assert record_response({"fit": {"response": "anomalous", "kappa2": 0.3}}) == "anomalous"
     assert record_response({"fit": {"response": "quasi-elastic", "kappa2": -0.01}}) == "quasi-elastic"
     assert record_response({"fit": {}}) == "undetermined"
+
+
+def test_unconverged_and_unjammed_seeds_are_flagged_and_never_fitted():
+    """A seed whose relaxation stopped early, or whose packing is not jammed, stays in the map
+    with its stop reason and flags but enters neither the joint fit, nor the class fractions,
+    nor the crossover.  Its profile here is strongly screened: fitted, it would change kappa."""
+    from kappamap.phasemap import build_crossover, build_phase_map, exclusion_reason
+
+    sem = 2e-4 / R
+    rng = np.random.default_rng(3)
+    cov = correlated_cov(sem)
+    classical, r_mean, r_std = shell_moments(0.0, amp_of(0.0))
+    screened, _, _ = shell_moments(1.0, amp_of(1.0))
+
+    def draw(mean):
+        return mean + np.linalg.cholesky(cov) @ rng.standard_normal(R.shape)
+
+    good = [record(s, draw(classical), sem, r_mean, r_std, cov=cov) for s in range(4)]
+    for r in good:
+        r["pack"].update(jammed=True, stop_reason="force tolerance", converged=True)
+        r["inflation"].update(stop_reason="force tolerance", converged=True)
+    stalled = record(10, draw(screened), sem, r_mean, r_std, cov=cov, response="anomalous")
+    stalled["converged"] = False
+    stalled["pack"].update(jammed=True, stop_reason="force tolerance", converged=True)
+    stalled["inflation"].update(stop_reason="max iterations", converged=False)
+    loose = record(11, draw(screened), sem, r_mean, r_std, cov=cov, response="anomalous")
+    loose["pack"].update(jammed=False, stop_reason="force tolerance", converged=True, pressure_wall=1e-9)
+    loose["inflation"].update(stop_reason="force tolerance", converged=True)
+
+    assert exclusion_reason(good[0]) == ""
+    assert exclusion_reason(stalled) == "not converged (inflation: max iterations)"
+    assert exclusion_reason(loose) == "packing not jammed"
+
+    point = build_summary([*good, stalled, loose]).squeeze()
+    alone = build_summary(good).squeeze()
+    assert int(point.n_seeds) == 6 and int(point.n_seeds_excluded) == 2
+    assert float(point.kappa2) == pytest.approx(float(alone.kappa2), rel=1e-9)
+    assert float(point.anomalous_fraction) == 0.0 and float(point.quasi_elastic_fraction) == 1.0
+    assert float(point.converged_fraction) == pytest.approx(5 / 6)
+    assert float(point.jammed_fraction) == pytest.approx(5 / 6)
+    assert float(point.pressure) == 1.0  # the unjammed packing's pressure is not averaged in
+    notes = str(point.fit_notes.values)
+    assert "2 of 6 seeds left out" in notes and "max iterations" in notes and "not jammed" in notes
+
+    runs = build_phase_map([*good, stalled, loose])
+    assert str(runs.stop_reason.sel(seed=10).squeeze().values) == "max iterations"
+    assert int(runs.fitted.sel(seed=10).squeeze()) == 0 and int(runs.fitted.sel(seed=0).squeeze()) == 1
+    assert int(runs.jammed.sel(seed=11).squeeze()) == 0
+    assert str(runs.excluded_reason.sel(seed=11).squeeze().values) == "packing not jammed"
+    assert int(runs.response.sel(seed=10).squeeze()) == RESPONSE_CODES["anomalous"]  # its own fit is kept
+
+    crossover = build_crossover([*good, stalled, loose]).squeeze()
+    assert int(crossover.p_star_runs) == 4
+
+
+def test_a_point_without_any_fitted_seed_is_undetermined_not_an_error():
+    sem = 2e-4 / R
+    mean, r_mean, r_std = shell_moments(0.0, amp_of(0.0))
+    stalled = record(0, mean, sem, r_mean, r_std)
+    stalled["converged"] = False
+    stalled["pack"].update(stop_reason="max iterations", converged=False)
+    point = build_summary([stalled, record(1, mean, sem, r_mean, r_std, k_n=2000.0)]).sel(k_n=1000.0).squeeze()
+    assert int(point.response) == RESPONSE_CODES["undetermined"]
+    assert not np.isfinite(float(point.kappa2)) and not np.isfinite(float(point.anomalous_fraction))
+    assert "1 of 1 seeds left out" in str(point.fit_notes.values)

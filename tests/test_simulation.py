@@ -21,7 +21,11 @@ from kappamap.dump import read_dump
 from kappamap.lammps import Launcher, LammpsError, format_value, parse_log, run_lammps
 from kappamap.placement import FILL_MARGIN, random_placement
 from kappamap.simulate import TEMPLATES, FireSettings, PackParams, run_inflation, run_packing
+from kappamap.phasemap import exclusion_reason
 from kappamap.wall import hertz_wall_forces
+
+VDFMAX_STOP = "max iterations with v.f negative"
+"""LAMMPS's stopping criterion of a FIRE run stopped by vdfmax."""
 
 pytestmark = pytest.mark.lammps
 
@@ -102,6 +106,22 @@ def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     np.testing.assert_allclose(wall, expected, rtol=1e-9, atol=1e-12)
 
 
+def test_a_packing_below_jamming_is_flagged_not_jammed(tiny_pack, tmp_path):
+    """phi = 0.55 is far below phi_J (about 0.60 at N = 1000): FIRE ends with the spheres barely
+    touching, at a wall pressure below what forces at the tolerance could hold up."""
+    from kappamap.simulate import JAMMING_PRESSURE_FACTOR, jamming_check
+
+    jammed_record, _ = tiny_pack
+    assert jammed_record["pack"]["jammed"] is True
+    params = PackParams(**{**jammed_record["parameters"], "phi": 0.55})
+    pack = run_packing(params, tmp_path, tmp_path / "log.lammps")["pack"]
+    assert pack["converged"] is True and pack["jammed"] is False
+    residual = params.force_tolerance / 1.0**2  # force tolerance over a small diameter squared
+    assert pack["pressure_wall"] < JAMMING_PRESSURE_FACTOR * residual
+    assert jammed_record["pack"]["pressure_wall"] > 1e3 * JAMMING_PRESSURE_FACTOR * residual
+    assert jamming_check(1.0, float("nan"), 1e-7) is False  # every sphere a rattler
+
+
 def test_dump_reproduces_positions_lammps_holds(tiny_pack):
     # the packing's data file read back by LAMMPS gives bit-identical positions to the dump
     _, out = tiny_pack
@@ -155,6 +175,22 @@ def test_fire_iteration_limit_records_lammps_reason_and_not_converged(tiny_pack,
     assert infl["stop_reason"] == "max iterations" and infl["steps"] == 50
     assert infl["converged"] is False and result["converged"] is False
     assert infl["final_max_force"] > 1e-7
+
+
+def test_fire_vdfmax_stop_records_lammps_reason_and_not_converged(tiny_pack, tmp_path):
+    """vdfmax = 1 stops FIRE at its second consecutive iteration with P(t) = v.f <= 0.  The
+    first iteration always has v = 0; the largest step (timestep_factor 2, dmax 1 lj length,
+    the schema's upper bounds) overshoots after a +30 % inflation, so the second has P < 0."""
+    record, pack_dir = tiny_pack
+    fire = {**record["parameters"]["fire"], "vdfmax": 1, "timestep_factor": 2.0, "dmax": 1.0}
+    record = {**record, "parameters": {**record["parameters"], "fire": fire}}
+    result = run_inflation(record, 30.0, pack_dir, tmp_path, tmp_path / "log.lammps")
+    infl = result["inflation"]
+    assert infl["stop_reason"] == VDFMAX_STOP, infl["stop_reason"]
+    assert 0 < infl["steps"] < fire["max_iterations"]
+    assert infl["converged"] is False and result["converged"] is False
+    assert infl["final_max_force"] > 1e-7
+    assert "not converged" in exclusion_reason({**result, "fit": {}})
 
 
 def test_damped_md_converges_on_static_forces(tiny_pack, tmp_path):

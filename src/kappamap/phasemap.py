@@ -100,7 +100,33 @@ VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
 FLAGS = {
     "converged": ("converged",),
     "healthy": ("healthy",),
+    "jammed": ("pack", "jammed"),
 }
+TEXT_VARIABLES: dict[str, tuple[tuple[str, ...], str]] = {
+    "stop_reason": (("inflation", "stop_reason"), "why the inflation's relaxation stopped (LAMMPS's words "
+                                                  "for FIRE)"),
+    "pack_stop_reason": (("pack", "stop_reason"), "why the packing's relaxation stopped"),
+}
+"""String variables of the phase map (empty where a record lacks them)."""
+
+
+def exclusion_reason(record: Mapping[str, Any]) -> str:
+    """Why a run is left out of the joint fits and the crossover; empty when it is fitted.
+
+    A run is left out when a relaxation did not converge (the stop reasons are named) or
+    when its packing is not jammed (:func:`kappamap.simulate.jamming_check`).  Records
+    made before the jamming check count as jammed.  The run stays in the phase map with
+    its own fit and its flags.
+    """
+    reasons = []
+    if not record.get("converged"):
+        stops = ", ".join(f"{stage}: {_get(record, (stage, 'stop_reason')) or 'unknown'}"
+                          for stage in ("pack", "inflation")
+                          if not _get(record, (stage, "converged")))
+        reasons.append(f"not converged ({stops or 'no convergence flag'})")
+    if _get(record, ("pack", "jammed")) is False:
+        reasons.append("packing not jammed")
+    return "; ".join(reasons)
 
 
 FIT_OPTION_KEYS = ("min_count", "r_min", "r_max", "inflate_errors", "cov_eigen_floor",
@@ -158,6 +184,11 @@ def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
     for name, path in FLAGS.items():
         value = _get(record, path)
         row[name] = FILL_INT if value is None else int(bool(value))
+    for name, (path, _) in TEXT_VARIABLES.items():
+        value = _get(record, path)
+        row[name] = "" if value is None else str(value)
+    row["excluded_reason"] = exclusion_reason(record)
+    row["fitted"] = int(not row["excluded_reason"])
     response = record_response(record)
     row["response"] = RESPONSE_CODES.get(response, RESPONSE_CODES["undetermined"])
     row["fit_covariance"] = COVARIANCE_CODES.get(_get(record, ("fit", "covariance")), COVARIANCE_CODES["diagonal"])
@@ -218,6 +249,12 @@ def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, A
     ds = xr.Dataset.from_dataframe(table.set_index(list(DIMS)))
     for name in FLAGS:
         ds[name] = _flag_variable(ds[name].where(ds[name] >= 0), ["false", "true"], f"run {name}")
+    ds["fitted"] = _flag_variable(ds["fitted"], ["false", "true"],
+                                  "run enters the joint fits and the crossover (converged and jammed)")
+    for name, (_, long_name) in {**TEXT_VARIABLES, "excluded_reason": (None, "why the run is left out of "
+                                 "the joint fits and the crossover (empty: fitted)")}.items():
+        ds[name] = ds[name].fillna("").astype(str)
+        ds[name].attrs.update(long_name=long_name)
     ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES), "classified response")
     ds["fit_covariance"] = _flag_variable(ds["fit_covariance"], list(COVARIANCE_CODES),
                                           "shell errors the fit used (diagonal: d_r_sem only)")
@@ -352,6 +389,12 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
         also names seeds without a covariance (diagonal errors used) and a
         spread of ``r_out`` or ``r_in`` between seeds.
     """
+    if not members:
+        from .fit import fit_joint as _fit_joint_empty
+        fit = _fit_joint_empty([], float("nan"), float("nan"), shared_amplitude=shared_amplitude,
+                               **(fit_options or {})).to_dict()
+        fit["notes"] = "; ".join(filter(None, [fit["notes"], "no seed to fit"]))
+        return fit
     inputs, notes = seed_profiles(members)
     r_out = np.array([float(m["profile"]["r_out"]) for m in members])
     r_in = np.array([float(m["profile"]["r_in"]) for m in members])
@@ -381,6 +424,9 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                   min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> xr.Dataset:
     """Every parameter point: the joint fit of all its seeds, the class fractions, a display profile.
 
+    Only the seeds without an :func:`exclusion_reason` (converged, jammed) are fitted and
+    counted in the class fractions; the others are named in ``fit_notes``.
+
     Parameters
     ----------
     records : list of mapping
@@ -400,10 +446,10 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         profiles): the joint fit's ``kappa``, ``kappa_lo``, ``kappa_hi``,
         ``kappa_err``, ``kappa2``, ``delta_bic``, ``likelihood_ratio``,
         ``response`` (class) and the other :data:`ENSEMBLE_FIT_FIELDS`;
-        ``fit_covariance``, ``fit_notes``; ``n_seeds``; the fraction of seeds in
-        each class (``quasi_elastic_fraction``, ``anomalous_fraction``,
-        ``undetermined_fraction``, ``fast_decay_fraction``),
-        ``converged_fraction``; seed means of state variables; and
+        ``fit_covariance``, ``fit_notes``; ``n_seeds``, ``n_seeds_excluded``; the
+        fraction of the fitted seeds in each class (``quasi_elastic_fraction``,
+        ``anomalous_fraction``, ``undetermined_fraction``, ``fast_decay_fraction``),
+        ``converged_fraction``, ``jammed_fraction``; seed means of state variables; and
         ``ensemble_r``, ``ensemble_d_r``, ``ensemble_d_r_sem``, ``ensemble_count``.
     """
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
@@ -411,27 +457,38 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         c = _coordinates(record)
         groups.setdefault(tuple(c[k] for k in ENSEMBLE_DIMS), []).append(record)
     rows, shell_rows = [], []
-    for key, members in sorted(groups.items()):
-        ens = _display_profile([m["profile"] for m in members], min_seeds_scatter)
+    for key, all_members in sorted(groups.items()):
+        # runs that did not converge or are not jammed stay in the phase map, flagged, and
+        # are never fitted; state means and the display profile use the fitted seeds too
+        excluded = [(m, exclusion_reason(m)) for m in all_members if exclusion_reason(m)]
+        members = [m for m in all_members if not exclusion_reason(m)]
+        shown = members or all_members
+        ens = _display_profile([m["profile"] for m in shown], min_seeds_scatter)
         fit = fit_point(members, fit_options, shared_amplitude=shared_amplitude)
         responses = [record_response(m) for m in members]
+        left_out = (f"{len(excluded)} of {len(all_members)} seeds left out: "
+                    + ", ".join(f"seed {_get(m, ('parameters', 'seed'))} ({why})" for m, why in excluded)
+                    if excluded else "")
         row = dict(zip(ENSEMBLE_DIMS, key))
         row.update({name: fit[name] for name in ENSEMBLE_FIT_FIELDS})
         row.update(
             response=RESPONSE_CODES.get(fit["response"], RESPONSE_CODES["undetermined"]),
             fit_covariance=COVARIANCE_CODES.get(fit["covariance"], COVARIANCE_CODES["diagonal"]),
-            fit_notes="; ".join(filter(None, [fit["reason"], fit["notes"], fit["cov_regularisation"]])),
-            r_out=float(fit["r_out"]),
-            n_seeds=len(members),
-            **{_fraction_name(name): responses.count(name) / len(members) for name in RESPONSES},
-            converged_fraction=float(np.mean([bool(m.get("converged")) for m in members])),
-            pressure=_seed_mean(members, ("pack", "pressure_wall")),
-            pressure_over_k_n=float(np.mean([_pressure_over_k_n(m) for m in members])),
-            excess_contact_number=_seed_mean(members, ("pack", "excess_contact_number")),
-            contact_number=_seed_mean(members, ("pack", "contact_number")),
-            contacts_changed=_seed_mean(members, ("inflation", "contacts_changed")),
-            contact_damping_ratio_typical=_seed_mean(members, ("derived", "contact_damping_ratio_typical")),
-            nonaffine_fraction=_seed_mean(members, ("plasticity", "nonaffine_fraction_median")),
+            fit_notes="; ".join(filter(None, [left_out, fit["reason"], fit["notes"], fit["cov_regularisation"]])),
+            r_out=float(np.nanmean([float(m["profile"]["r_out"]) for m in shown])),
+            n_seeds=len(all_members),
+            n_seeds_excluded=len(excluded),
+            **{_fraction_name(name): (responses.count(name) / len(members) if members else float("nan"))
+               for name in RESPONSES},
+            converged_fraction=float(np.mean([bool(m.get("converged")) for m in all_members])),
+            jammed_fraction=float(np.mean([_get(m, ("pack", "jammed")) is not False for m in all_members])),
+            pressure=_seed_mean(shown, ("pack", "pressure_wall")),
+            pressure_over_k_n=float(np.mean([_pressure_over_k_n(m) for m in shown])),
+            excess_contact_number=_seed_mean(shown, ("pack", "excess_contact_number")),
+            contact_number=_seed_mean(shown, ("pack", "contact_number")),
+            contacts_changed=_seed_mean(shown, ("inflation", "contacts_changed")),
+            contact_damping_ratio_typical=_seed_mean(shown, ("derived", "contact_damping_ratio_typical")),
+            nonaffine_fraction=_seed_mean(shown, ("plasticity", "nonaffine_fraction_median")),
             sem_method=ens["sem_method"],
         )
         rows.append(row)
@@ -452,12 +509,15 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     ds["fit_notes"] = ds["fit_notes"].fillna("").astype(str)
     ds["fit_notes"].attrs.update(long_name="why the joint fit is undetermined, fallbacks taken, regularisation")
     attrs = {name: ua for name, ua in ENSEMBLE_FIT_FIELDS.items()}
-    attrs.update({_fraction_name(name): ("dimensionless", f"fraction of seeds classified {name}")
+    attrs.update({_fraction_name(name): ("dimensionless", f"fraction of the fitted seeds classified {name}")
                   for name in RESPONSES})
     attrs.update({
         "r_out": ("lj length", "wall radius (seed mean)"),
         "n_seeds": ("dimensionless", "seeds of the point"),
+        "n_seeds_excluded": ("dimensionless", "seeds left out of the joint fit and the class fractions "
+                                              "(not converged or not jammed; see fit_notes)"),
         "converged_fraction": ("dimensionless", "fraction of seeds whose relaxations converged"),
+        "jammed_fraction": ("dimensionless", "fraction of seeds whose packing is jammed"),
         "pressure": ("lj pressure", "seed mean of the wall pressure before inflation"),
         "pressure_over_k_n": ("dimensionless", "seed mean of the wall pressure over k_n before inflation"),
         "excess_contact_number": ("dimensionless", "seed mean of Z - 6, Z without rattlers (packing)"),
@@ -475,7 +535,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
-    ds = xr.merge([ds, build_crossover(records)])
+    ds = xr.merge([ds, build_crossover(records)], join="outer", compat="no_conflicts")
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
@@ -501,7 +561,8 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
     """The crossover pressure P*/k_n of every curve (fixed N, k_n, drag ratio, inflation).
 
     Each run counts as anomalous or not by its own classification; the curve runs
-    over the packing fractions, which set P/k_n (see :mod:`kappamap.crossover`).
+    over the packing fractions, which set P/k_n (see :mod:`kappamap.crossover`).  Runs
+    with an :func:`exclusion_reason` are left out.
 
     Returns
     -------
@@ -512,6 +573,8 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
     """
     pressure, anomalous, curve, point = [], [], [], []
     for record in records:
+        if exclusion_reason(record):  # never fitted: not converged or not jammed
+            continue
         c = _coordinates(record)
         pressure.append(_pressure_over_k_n(record))
         anomalous.append(_get(record, ("fit", "response")) == "anomalous")
@@ -523,6 +586,8 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
                      "p_star_hi": result.p_star_hi, "p_star_slope": result.slope,
                      "p_star_runs": result.n_runs, "p_star_points": result.n_points,
                      "p_star_outside_fraction": result.outside_fraction, "p_star_reason": result.reason})
+    if not rows:  # no run could be fitted
+        return xr.Dataset()
     ds = xr.Dataset.from_dataframe(pd.DataFrame(rows).set_index(list(CURVE_DIMS)))
     for name, (units, long_name) in CROSSOVER_ATTRS.items():
         ds[name].attrs.update(units=units, long_name=long_name)

@@ -270,17 +270,23 @@ def _table(ds: xr.Dataset, names: list[str]) -> str:
 
 def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | Path],
                 classification_rule: str, gallery: list[tuple[str, str]] | None = None) -> str:
-    """An HTML page: the figures (embedded), the ensemble table, the non-converged runs, and a
+    """An HTML page: the figures (embedded), the ensemble table, the runs left out of the fits, and a
     gallery of the per-run figures (linked by their paths relative to the page)."""
     n_runs = int(np.isfinite(phase_map.steps).sum())
-    not_converged = phase_map.converged.where(phase_map.converged == 0).to_dataframe().dropna()
+    if "excluded_reason" in phase_map:
+        reasons = phase_map.excluded_reason.to_dataframe()
+        left_out = [(idx, why) for idx, why in reasons["excluded_reason"].items() if why]
+    else:  # a phase map written before runs were left out of the fits
+        not_converged = phase_map.converged.where(phase_map.converged == 0).to_dataframe().dropna()
+        left_out = [(idx, "not converged") for idx in not_converged.index]
     unhealthy = phase_map.healthy.where(phase_map.healthy == 0).to_dataframe().dropna()
     images = "".join(f'<img src="data:image/png;base64,{_png_base64(f)}" style="max-width:100%"><br>'
                      for f in figures)
-    flagged = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in not_converged.index) or "<li>none</li>"
+    flagged = "".join(f"<li>{html.escape(str(idx))}: {html.escape(why)}</li>" for idx, why in left_out) \
+        or "<li>none</li>"
     sick = "".join(f"<li>{html.escape(str(idx))}</li>" for idx in unhealthy.index) or "<li>none</li>"
     columns = [c for c in ["response", "kappa", "kappa_lo", "kappa_hi", "kappa2", "delta_bic", "likelihood_ratio",
-                           "d0", "n_seeds", "n_seeds_used", "anomalous_fraction", "fast_decay_fraction",
+                           "d0", "n_seeds", "n_seeds_excluded", "n_seeds_used", "anomalous_fraction", "fast_decay_fraction",
                            "converged_fraction", "pressure", "contact_number", "contacts_changed", "fit_notes"]
                if c in summary]
     return f"""<!DOCTYPE html>
@@ -295,7 +301,8 @@ LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities 
 {images}
 <h2>Seed ensembles (joint fit of all seeds of a point)</h2>
 {_table(summary, columns)}
-<h2>Runs that did not converge (kept in the map, flagged)</h2><ul>{flagged}</ul>
+<h2>Runs left out of the joint fits and the crossover (not converged or not jammed; kept in the map,
+flagged)</h2><ul>{flagged}</ul>
 <h2>Runs that failed the pressure-ratio health check</h2><ul>{sick}</ul>
 <h2>Per-run profiles</h2>
 {gallery_html(gallery or [])}

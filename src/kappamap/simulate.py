@@ -62,6 +62,38 @@ ISOSTATIC_CONTACT_NUMBER = 6
 CONVERGED_STOP = "force tolerance"
 """LAMMPS's stopping criterion of a minimisation that reached ``force_tolerance``."""
 
+JAMMING_PRESSURE_FACTOR = 100.0
+"""A packing is jammed when its wall pressure exceeds this many times the pressure that
+forces at ``force_tolerance`` could hold up (:func:`jamming_check`)."""
+
+
+def jamming_check(pressure_wall: float, contact_number: float, force_tolerance: float) -> bool:
+    """Whether a relaxed packing is jammed: a backbone under a stress its residual forces cannot explain.
+
+    Below phi_J a relaxation ends with the spheres barely touching: every wall force is
+    below ``force_tolerance``, so the wall pressure is at most about
+    ``force_tolerance / (2 r_small)^2``.  A jammed packing pushes on the wall with its
+    elastic backbone, at a pressure many decades above that (docs/simulation.md gives the
+    measured values on both sides).  Z - 6 is no test: with the wall, Z without rattlers
+    tends to 6 - (wall contacts / backbone spheres) < 6 at jamming.
+
+    Parameters
+    ----------
+    pressure_wall : float
+        Wall pressure of the relaxed packing [lj pressure].
+    contact_number : float
+        Mean contact number without rattlers (NaN when every sphere is a rattler).
+    force_tolerance : float
+        Convergence tolerance of the largest static force [lj force].
+
+    Returns
+    -------
+    bool
+    """
+    residual_pressure = force_tolerance / (2.0 * SMALL_RADIUS) ** 2
+    return bool(np.isfinite(contact_number) and np.isfinite(pressure_wall)
+                and pressure_wall > JAMMING_PRESSURE_FACTOR * residual_pressure)
+
 
 @dataclass(frozen=True)
 class FireSettings:
@@ -362,6 +394,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
     state = measure_state(read_dump(out / "state.dump"), p.r_out, p.k_n, p.health_tolerance)
+    state["jammed"] = jamming_check(state["pressure_wall"], state["contact_number"], p.force_tolerance)
     return {
         "kappamap_version": __version__,
         "lammps_version": run.version,
