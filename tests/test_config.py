@@ -46,7 +46,7 @@ def test_defaults_fill_an_empty_config():
     config = {}
     validate(config, SCHEMA_PATH, set_default=True)
     assert config["simulation"]["force_tolerance"] == 1.0e-7
-    assert config["sweep"]["phi"] == [0.65, 0.70]
+    assert config["sweep"]["phi"] == [0.62, 0.63, 0.64, 0.66, 0.70]
 
 
 def test_schema_defaults_equal_the_default_config():

@@ -48,3 +48,31 @@ def test_run_keys_cover_the_phase_map_dims():
     from kappamap.phasemap import DIMS
 
     assert set(RUN_KEYS) == set(DIMS)
+
+
+def test_expected_cost_ranks_jobs_like_the_measured_costs():
+    """The priority model against bench/results/near_jamming.json: its Spearman rank correlation
+    with the measured seconds of the packings and of the inflations is clearly positive, and it
+    grows towards jamming, with N, and (compression) with k_n."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from kappamap.sweep import expected_seconds
+
+    assert expected_seconds(2000, 2000.0, 0.62) > expected_seconds(2000, 2000.0, 0.70)
+    assert expected_seconds(4000, 2000.0, 0.65) > expected_seconds(2000, 2000.0, 0.65)
+    assert expected_seconds(2000, 2e5, 0.65) > expected_seconds(2000, 2000.0, 0.65)
+    assert expected_seconds(4000, 2000.0, 0.63, 10.0) > expected_seconds(2000, 2000.0, 0.63, 10.0)
+    rows = json.loads((Path(__file__).parents[1] / "bench" / "results" / "near_jamming.json").read_text())["rows"]
+    rows = [r for r in rows if r["jammed"] is not False and r["pressure_over_k_n"] > 1e-8]
+
+    def rank_correlation(a, b):
+        ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+        return float(np.corrcoef(ra, rb)[0, 1])
+
+    pack = [expected_seconds(r["n_atoms"], r["k_n"], r["phi"]) for r in rows]
+    assert rank_correlation(pack, [r["pack_total_s"] for r in rows]) > 0.5
+    infl = [expected_seconds(r["n_atoms"], r["k_n"], r["phi"], 30.0) for r in rows]
+    assert rank_correlation(infl, [r["infl30_total_s"] for r in rows]) > 0.5

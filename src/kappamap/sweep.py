@@ -261,3 +261,55 @@ def protocol_id(simulation: Mapping[str, Any]) -> str:
     simulation = normalise_protocol(simulation)
     canonical_json = json.dumps({k: simulation[k] for k in sorted(simulation)}, sort_keys=True)
     return hashlib.sha256(canonical_json.encode()).hexdigest()[:8]
+
+
+
+ATOM_ITERATION_SECONDS = 1.9e-7
+"""Serial LAMMPS seconds per sphere and FIRE iteration, measured at N = 2000-4000 under a load
+of about 1.5 (bench/bench_near_jamming.py); a damped-MD step costs about the same."""
+PHI_J_LIMIT, PHI_J_SLOPE = 0.6435, 0.405
+"""phi_J(N) = PHI_J_LIMIT - PHI_J_SLOPE N^(-1/3) through the FIRE jamming fractions measured at
+N = 1000 (0.603) and N = 4000 (0.618); used only to rank jobs by their expected cost."""
+MIN_DISTANCE_FROM_JAMMING = 0.004
+"""phi - phi_J is clipped to at least this in the cost model (the iterations diverge at phi_J)."""
+PACK_ITERATIONS = (20_000.0, 0.3, 0.9)
+"""FIRE iterations of a packing, I0 (N / 2000)^b ((phi - phi_J) / 0.02)^-a, as (I0, b, a):
+least squares in log over bench/results/near_jamming.json."""
+INFLATE_ITERATIONS = (5_000.0, 1.3, 0.5)
+"""FIRE iterations of an inflation (10 and 30 % pooled), as :data:`PACK_ITERATIONS`."""
+
+
+def expected_seconds(n_atoms: int, k_n: float, phi: float, inflation: float | None = None,
+                     compress_time: float = 20.0, gamma_n: float = 500.0) -> float:
+    """Expected serial wall time of one packing (``inflation`` None) or one inflation [s].
+
+    A rough model, used only to start the longest jobs first (Snakemake priorities): the
+    cost is N times the iterations, which grow with N and towards phi_J, plus for a
+    packing the damped-MD compression (``compress_time / dt`` steps, more for stiff
+    contacts).  The iterations of one point scatter by a factor of about 1.5-2 from seed
+    to seed near jamming, which no model of the parameters can predict.
+
+    Parameters
+    ----------
+    n_atoms : int
+        Spheres.
+    k_n : float
+        Hertz stiffness [lj pressure] (sets the compression's time step).
+    phi : float
+        Packing fraction (dimensionless).
+    inflation : float, optional
+        Inflation [percent]; None for the packing.
+    compress_time : float
+        Duration of the compression [lj time].
+    gamma_n : float
+        Normal contact damping [1 / (lj time lj length)].
+    """
+    from .geometry import auto_timestep
+
+    phi_j = PHI_J_LIMIT - PHI_J_SLOPE * n_atoms ** (-1.0 / 3.0)
+    distance = max(phi - phi_j, MIN_DISTANCE_FROM_JAMMING) / 0.02
+    i0, n_exponent, phi_exponent = PACK_ITERATIONS if inflation is None else INFLATE_ITERATIONS
+    steps = i0 * (n_atoms / 2000.0) ** n_exponent * distance ** -phi_exponent
+    if inflation is None:
+        steps += compress_time / auto_timestep(k_n, gamma_n)
+    return float(n_atoms * steps * ATOM_ITERATION_SECONDS)

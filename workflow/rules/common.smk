@@ -10,8 +10,11 @@ from snakemake.utils import min_version, validate
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
+from functools import cache
+
 from kappamap.sweep import (
     PACK_KEYS,
+    expected_seconds,
     normalise_protocol,
     protocol_id,
     read_extra_points,
@@ -50,6 +53,33 @@ def pack_params(wildcards):
     except KeyError:
         raise ValueError(f"{wildcards.point} is not a point of the configured sweep")
     return asdict(PackParams.from_config(row, config["simulation"]))
+
+
+@cache
+def _expected_seconds(point, inflation=None):
+    row = PACKS.loc[point]
+    sim = config["simulation"]
+    return expected_seconds(int(row.n_atoms), float(row.k_n), float(row.phi), inflation,
+                            compress_time=float(sim["compress_time"]), gamma_n=float(sim["gamma_n"]))
+
+
+INFLATIONS = RUNS.groupby("pack_id")["inflation"].apply(list).to_dict()
+
+
+def pack_priority(wildcards):
+    """Priority of a packing: the expected seconds of it and its inflations (longest chains first)."""
+    point = wildcards.point
+    if point not in PACKS.index:
+        return 0
+    return _expected_seconds(point) + sum(_expected_seconds(point, i) for i in INFLATIONS[point])
+
+
+def inflate_priority(wildcards):
+    """Priority of an inflation: its expected seconds."""
+    try:
+        return _expected_seconds(wildcards.point, inflation_value(wildcards))
+    except KeyError:
+        return 0
 
 
 def inflation_value(wildcards):

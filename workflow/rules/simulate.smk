@@ -4,6 +4,8 @@
 # params, so that changing it triggers no rerun.  Resources: `threads` = ranks
 # reserves the cores locally; under SLURM one task per rank (tasks, cpus_per_task),
 # and `mpi` makes the executor start the script itself, which launches the ranks.
+# Priorities are the expected seconds (kappamap.sweep.expected_seconds): the longest
+# chains start first, and the short inflations and analyses fill the cores at the end.
 
 
 rule pack:
@@ -17,6 +19,7 @@ rule pack:
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
+    priority: pack_priority
     resources:
         **lammps_resources("pack"),
     params:
@@ -40,6 +43,7 @@ rule inflate:
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
+    priority: inflate_priority
     resources:
         **lammps_resources("inflate"),
     params:

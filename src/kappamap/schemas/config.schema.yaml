@@ -19,7 +19,7 @@ properties:
         type: array
         minItems: 1
         items: {type: integer, minimum: 100, maximum: 10000000}
-        default: [4000]
+        default: [2000]
       k_n:
         description: >
           Hertz contact stiffness K_n of gran/hertz/history, pairs and wall (force
@@ -28,14 +28,14 @@ properties:
         type: array
         minItems: 1
         items: {type: number, exclusiveMinimum: 0}
-        default: [2000.0, 20000.0, 200000.0]
+        default: [2000.0, 200000.0]
       phi:
         description: Target packing fraction (sum of sphere volumes over the wall's volume); sets the wall radius.
         unit: dimensionless
         type: array
         minItems: 1
         items: {type: number, exclusiveMinimum: 0, maximum: 0.74}
-        default: [0.65, 0.70]
+        default: [0.62, 0.63, 0.64, 0.66, 0.70]
       inflation:
         description: Growth of the centre sphere's radius.
         unit: percent
@@ -64,7 +64,7 @@ properties:
         type: integer
         minimum: 0
         maximum: 100000
-        default: 4
+        default: 6
       master_seed:
         description: Master seed from which `n_seeds` seeds are derived.
         unit: dimensionless
