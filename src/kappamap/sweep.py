@@ -264,18 +264,18 @@ def protocol_id(simulation: Mapping[str, Any]) -> str:
 
 
 
-ATOM_ITERATION_SECONDS = 1.9e-7
+ATOM_ITERATION_SECONDS = 1.8e-7
 """Serial LAMMPS seconds per sphere and FIRE iteration, measured at N = 2000-4000 under a load
-of about 1.5 (bench/bench_near_jamming.py); a damped-MD step costs about the same."""
+of 1.1-2.2 (bench/bench_near_jamming.py); a damped-MD step of the compression costs 1.4e-7."""
 PHI_J_LIMIT, PHI_J_SLOPE = 0.6435, 0.405
 """phi_J(N) = PHI_J_LIMIT - PHI_J_SLOPE N^(-1/3) through the FIRE jamming fractions measured at
 N = 1000 (0.603) and N = 4000 (0.618); used only to rank jobs by their expected cost."""
 MIN_DISTANCE_FROM_JAMMING = 0.004
 """phi - phi_J is clipped to at least this in the cost model (the iterations diverge at phi_J)."""
-PACK_ITERATIONS = (20_000.0, 0.3, 0.9)
+PACK_ITERATIONS = (19_600.0, 0.53, 0.66)
 """FIRE iterations of a packing, I0 (N / 2000)^b ((phi - phi_J) / 0.02)^-a, as (I0, b, a):
 least squares in log over bench/results/near_jamming.json."""
-INFLATE_ITERATIONS = (5_000.0, 1.3, 0.5)
+INFLATE_ITERATIONS = (6_100.0, 0.58, 0.95)
 """FIRE iterations of an inflation (10 and 30 % pooled), as :data:`PACK_ITERATIONS`."""
 
 
