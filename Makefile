@@ -27,6 +27,8 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulation.py
+	$(BIN)/python bench/bench_near_jamming.py
+	$(BIN)/python bench/bench_near_jamming.py --n 2000 --phi 0.60 0.615 0.62 0.625 --seeds 1 2 3 --resume
 	$(BIN)/python bench/bench_analysis.py
 	$(BIN)/python bench/bench_workflow.py
 	$(BIN)/python bench/bench_parallel.py

@@ -9,7 +9,10 @@ and whether the packing is jammed (:func:`kappamap.simulate.jamming_check`).  Pr
 a table and writes bench/results/near_jamming.json.  Serial; run it alone on the
 machine (``uptime`` is recorded).
 
-    python bench/bench_near_jamming.py [--n 2000 3000 4000] [--phi 0.625 0.63 0.64]
+    python bench/bench_near_jamming.py [--n 2000 3000 4000] [--phi 0.625 0.63 0.64] [--resume]
+
+The committed results were made in two chunks, the second with
+``--n 2000 --phi 0.60 0.615 0.62 0.625 --seeds 1 2 3 --resume``.
 """
 
 from __future__ import annotations
@@ -66,10 +69,12 @@ def main() -> None:
     parser.add_argument("--phi", type=float, nargs="+", default=[0.625, 0.63, 0.64])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
     parser.add_argument("--output", type=Path, default=OUT / "near_jamming.json")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the rows already in --output and measure only the missing ones")
     args = parser.parse_args()
     load_before = os.getloadavg()
     rows = []
-    if args.output.exists():  # resumable: keep rows already measured
+    if args.resume and args.output.exists():
         rows = json.loads(args.output.read_text())["rows"]
     done = {(r["n_atoms"], r["k_n"], r["phi"], r["seed"]) for r in rows}
     with tempfile.TemporaryDirectory() as tmp:
