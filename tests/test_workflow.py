@@ -340,3 +340,28 @@ def test_a_second_sweep_in_the_same_directory_is_refused(tmp_path):
     finally:
         os.killpg(first.pid, signal.SIGKILL)
         first.wait()
+
+
+def test_jobs_carry_their_expected_cost_as_priority(tmp_path):
+    """Each pack job's priority is the expected seconds of it and its inflations, each
+    inflate job's its own (kappamap.sweep.expected_seconds): the longest chains start first."""
+    from kappamap.sweep import expected_seconds
+
+    workdir = make_copy(tmp_path / "wf")
+    config = write_config(tmp_path / "c.yaml", sweep={"phi": [0.63, 0.70], "seeds": [11], "n_seeds": 0})
+    text = snakemake(workdir, "-n", "--configfile", str(config)).stdout
+    jobs = re.findall(r"rule (pack|inflate):.*?wildcards: point=(\S+?)(?:, inflation=(\S+))?\n\s+priority: (\S+)",
+                      text, flags=re.S)
+    assert len(jobs) == 4 + 8
+    for rule, point, inflation, priority in jobs:
+        values = dict(part.split("~") for part in point.split("/"))
+        n, k_n, phi = int(values["n_atoms"]), float(values["k_n"]), float(values["phi"])
+        if rule == "pack":
+            expected = expected_seconds(n, k_n, phi) + sum(expected_seconds(n, k_n, phi, i) for i in (10.0, 30.0))
+        else:
+            expected = expected_seconds(n, k_n, phi, float(inflation))
+        assert float(priority) == pytest.approx(expected, rel=1e-9), (rule, point, inflation)
+    packs = {p: float(pr) for r, p, _, pr in jobs if r == "pack"}
+    for k_n in ("2000", "200000"):
+        near, far = (packs[f"n_atoms~500/k_n~{k_n}/phi~{phi}/drag_ratio~0.0035/seed~11"] for phi in ("0.6300", "0.7000"))
+        assert near > far  # nearer jamming first

@@ -1,6 +1,7 @@
 # Shared helpers: config validation, the sweep table and per-point parameters.
 import json
 from dataclasses import asdict
+from functools import cache
 import os
 from pathlib import Path
 
@@ -10,8 +11,6 @@ from snakemake.utils import min_version, validate
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
-from functools import cache
-
 from kappamap.sweep import (
     PACK_KEYS,
     expected_seconds,
@@ -59,8 +58,14 @@ def pack_params(wildcards):
 def _expected_seconds(point, inflation=None):
     row = PACKS.loc[point]
     sim = config["simulation"]
-    return expected_seconds(int(row.n_atoms), float(row.k_n), float(row.phi), inflation,
-                            compress_time=float(sim["compress_time"]), gamma_n=float(sim["gamma_n"]))
+    return expected_seconds(
+        int(row.n_atoms),
+        float(row.k_n),
+        float(row.phi),
+        inflation,
+        compress_time=float(sim["compress_time"]),
+        gamma_n=float(sim["gamma_n"]),
+    )
 
 
 INFLATIONS = RUNS.groupby("pack_id")["inflation"].apply(list).to_dict()
@@ -71,7 +76,9 @@ def pack_priority(wildcards):
     point = wildcards.point
     if point not in PACKS.index:
         return 0
-    return _expected_seconds(point) + sum(_expected_seconds(point, i) for i in INFLATIONS[point])
+    return _expected_seconds(point) + sum(
+        _expected_seconds(point, i) for i in INFLATIONS[point]
+    )
 
 
 def inflate_priority(wildcards):

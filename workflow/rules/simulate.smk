@@ -16,10 +16,10 @@ rule pack:
     log:
         lammps=f"{RUN_ROOT}/{{point}}/pack/log.lammps",
         script=f"{RUN_ROOT}/{{point}}/pack/pack.log",
+    priority: pack_priority
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
-    priority: pack_priority
     resources:
         **lammps_resources("pack"),
     params:
@@ -40,10 +40,10 @@ rule inflate:
     log:
         lammps=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/log.lammps",
         script=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/inflate.log",
+    priority: inflate_priority
     conda:
         "../../envs/kappamap.yaml"
     threads: config["lammps"]["ranks"]
-    priority: inflate_priority
     resources:
         **lammps_resources("inflate"),
     params:
