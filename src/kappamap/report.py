@@ -59,8 +59,8 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
     Cell colour is the fraction of seeds classified anomalous (screened, kappa2 > 0);
     the text gives the class of the joint fit of all seeds, its kappa with the
     profile-likelihood interval [1/lj length], delta BIC and the fraction of
-    seeds that are fast-decay.  A hatched cell has at least one seed whose
-    relaxation did not converge.
+    seeds that are fast-decay.  A hatched cell has at least one seed left out of the
+    fit (a relaxation did not converge, or the packing is not jammed).
     """
     panels = [(n, d, i) for n in summary.n_atoms.values for d in summary.drag_ratio.values
               for i in summary.inflation.values]
@@ -71,7 +71,11 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
         cell = summary.sel(n_atoms=n, drag_ratio=d, inflation=infl)
         frac = cell.anomalous_fraction.transpose("phi", "k_n").values
         image = ax.imshow(frac, origin="lower", cmap="coolwarm", vmin=0.0, vmax=1.0, aspect="auto")
-        conv = cell.converged_fraction.transpose("phi", "k_n").values
+        if "n_seeds_excluded" in cell:
+            conv = 1.0 - cell.n_seeds_excluded.transpose("phi", "k_n").values / cell.n_seeds.transpose(
+                "phi", "k_n").values
+        else:  # a summary written before seeds were left out
+            conv = cell.converged_fraction.transpose("phi", "k_n").values
         for iy, phi in enumerate(cell.phi.values):
             for ix, k_n in enumerate(cell.k_n.values):
                 sub = cell.sel(phi=phi, k_n=k_n)
@@ -94,7 +98,7 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
     if image is not None:
         fig.colorbar(image, ax=list(axes), label="fraction of seeds anomalous [dimensionless]")
     fig.suptitle("Joint fit of all seeds per point; colour: fraction of seeds anomalous "
-                 "(hatched: a relaxation did not converge)")
+                 "(hatched: a seed left out, not converged or not jammed)")
     return fig
 
 
@@ -181,8 +185,8 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
 
     Small dots are single seeds, large points the joint fits of the seed
     ensembles with their (asymmetric) profile-likelihood intervals; the
-    colour is the class.  A black cross marks a seed whose
-    relaxation did not converge.  A quantity missing from the records is
+    colour is the class.  A black cross marks a seed left out of the joint fits (a
+    relaxation did not converge, or the packing is not jammed).  A quantity missing from the records is
     stated on its panel, not left blank.
     """
     fig = Figure(figsize=(5.0 * len(SCATTER_AXES), 4.2), layout="constrained")
@@ -205,8 +209,9 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
             yerr = np.vstack([ens["kappa"] - ens["kappa_lo"], ens["kappa_hi"] - ens["kappa"]])
             ax.errorbar(ens[name], ens["kappa"], yerr=yerr, fmt="o", ms=6, color=colour, mec="k",
                         capsize=2, label=f"{RESPONSE_NAMES[code]} (joint fit)")
-        unconverged = seeds[seeds["converged"] == 0]
-        ax.scatter(unconverged[name], unconverged["kappa"], marker="x", s=25, color="k", label="not converged")
+        left_out = seeds[seeds["fitted"] == 0] if "fitted" in seeds else seeds[seeds["converged"] == 0]
+        ax.scatter(left_out[name], left_out["kappa"], marker="x", s=25, color="k",
+                   label="left out (not converged or not jammed)")
         values = seeds[name][np.isfinite(seeds[name])]
         if scale == "log" and (values > 0).all():
             ax.set_xscale("log")
