@@ -1,15 +1,16 @@
-# Default sweep of kappamap: a small crossover map that runs in about 15 minutes
-# with `make sweep` (see docs/performance.md).  Every key, its unit and
-# its default are documented in src/kappamap/schemas/config.schema.yaml and config/README.md.
+# Default sweep of kappamap: a crossover map from just above jamming (P/k_n ~ 1e-4) to
+# phi = 0.70 (P/k_n ~ 4e-3) that runs in about 12 minutes with `make sweep` on 2 cores
+# (see docs/performance.md).  Every key, its unit and its default are documented in
+# src/kappamap/schemas/config.schema.yaml and config/README.md.
 # Numbers in YAML: write 2.0e+5 or 200000 (PyYAML reads "2e5" as a string).
 
 sweep:
-  n_atoms: [4000]
-  k_n: [2000.0, 20000.0, 200000.0]     # lj pressure (Hertz)
-  phi: [0.65, 0.70]                     # dimensionless
+  n_atoms: [2000]                       # phi_J = 0.611 at N = 2000 (docs/relaxation.md)
+  k_n: [2000.0, 200000.0]               # lj pressure (Hertz); sets the damping ratios
+  phi: [0.62, 0.63, 0.64, 0.66, 0.70]   # dimensionless
   inflation: [10.0, 30.0]               # percent of the centre sphere's radius
   drag_ratio: [0.0035]                  # dimensionless, gamma_drag / (2 sqrt(m k_n))
-  n_seeds: 4                            # seeds derived from master_seed
+  n_seeds: 6                            # seeds derived from master_seed
   master_seed: 2022
 
 extra_points: ""                        # optional TSV of irregular extra runs
