@@ -389,10 +389,9 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
         also names seeds without a covariance (diagonal errors used) and a
         spread of ``r_out`` or ``r_in`` between seeds.
     """
-    if not members:
-        from .fit import fit_joint as _fit_joint_empty
-        fit = _fit_joint_empty([], float("nan"), float("nan"), shared_amplitude=shared_amplitude,
-                               **(fit_options or {})).to_dict()
+    if not members:  # every seed left out: an undetermined fit that says why
+        fit = fit_joint([], float("nan"), float("nan"), shared_amplitude=shared_amplitude,
+                        **(fit_options or {})).to_dict()
         fit["notes"] = "; ".join(filter(None, [fit["notes"], "no seed to fit"]))
         return fit
     inputs, notes = seed_profiles(members)
