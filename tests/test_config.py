@@ -35,11 +35,28 @@ def test_every_key_has_description_unit_default_and_range():
             assert sub.get("additionalProperties") is False, name
 
 
-@pytest.mark.parametrize("name", ["config.yaml", "paper.yaml"])
+@pytest.mark.parametrize("name", ["config.yaml", "paper.yaml", "size.yaml", "size-full.yaml"])
 def test_shipped_configs_are_valid(name):
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     config.update(yaml.safe_load((REPO / "config" / name).read_text()))
     validate(copy.deepcopy(config), SCHEMA_PATH)
+
+
+def test_size_study_sweeps_every_size_with_both_cases():
+    """config/size.yaml (+ size-full.yaml): each N has the soft and the stiff case, both inflations, no duplicate."""
+    from kappamap.sweep import read_extra_points, run_table
+
+    for overlay, sizes in (([], {2000, 5000, 10000, 20000}), (["size-full.yaml"], {2000, 5000, 10000, 20000, 42876})):
+        config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+        for name in ["size.yaml", *overlay]:
+            config.update(yaml.safe_load((REPO / "config" / name).read_text()))
+        runs = run_table(config["sweep"], read_extra_points(REPO / config["extra_points"]))
+        assert set(runs.n_atoms) == sizes
+        assert not runs.index.duplicated().any()
+        cases = runs.groupby(["n_atoms", "k_n", "phi", "inflation"]).seed.nunique()
+        assert set(cases.index.droplevel(0)) == {(2000.0, 0.647, 10.0), (2000.0, 0.647, 30.0),
+                                                  (200000.0, 0.70, 10.0), (200000.0, 0.70, 30.0)}
+        assert cases.xs(max(sizes), level="n_atoms").min() >= 3
 
 
 def test_defaults_fill_an_empty_config():
