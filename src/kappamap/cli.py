@@ -180,10 +180,54 @@ def _cmd_runs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _register_size_scaling(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "size-scaling",
+        help="kappa and delta_bic of the joint seed fits against N, and kappa_inf -> size_scaling.nc",
+        description="Read a seed-ensemble summary (phase_map_summary.nc) with at least 3 sizes n_atoms "
+                    "on a curve (fixed k_n, phi, drag ratio, inflation); fit kappa = kappa_inf + c / r_out "
+                    "and delta_bic = a + b ln N on every curve; write size_scaling.nc (units in attrs) "
+                    "and, with --figure, its figure (PNG and PDF). See docs/size-scaling.md.",
+    )
+    p.add_argument("summary", help="phase_map_summary.nc of a sweep over n_atoms")
+    p.add_argument("--out", required=True, help="output netCDF (size_scaling.nc)")
+    p.add_argument("--figure", default=None, help="figure path without suffix (writes .png and .pdf)")
+    p.add_argument("--level", type=float, default=0.68, help="confidence level of the intervals (default 0.68)")
+    p.set_defaults(func=_cmd_size_scaling)
+
+
+def _cmd_size_scaling(args: argparse.Namespace) -> int:
+    import xarray as xr
+
+    from kappamap.phasemap import write_netcdf
+    from kappamap.sizescaling import curve_label, fitted_curves, plot_size_scaling, size_scaling
+
+    check_input_file(args.summary, "summary")
+    check_output_file(args.out, [args.summary])
+    if not 0 < args.level < 1:
+        raise InputError(f"--level {args.level}: must be in (0, 1)")
+    try:
+        with xr.open_dataset(args.summary) as summary:
+            ds = size_scaling(summary.load(), level=args.level)
+    except ValueError as exc:
+        raise InputError(f"{args.summary}: {exc}") from None
+    write_netcdf(ds, args.out)
+    if args.figure:
+        plot_size_scaling(ds, args.figure)
+    for coords in fitted_curves(ds):
+        c = ds.sel(coords)
+        print(f"{curve_label(coords)}: kappa_inf = {float(c.kappa_inf):.3g} "
+              f"[{float(c.kappa_inf_lo):.3g}, {float(c.kappa_inf_hi):.3g}] 1/lj length, "
+              f"d(delta_bic)/d(ln N) = {float(c.delta_bic_slope):.3g} +- {float(c.delta_bic_slope_err):.2g}, "
+              f"{int(c.n_sizes)} sizes")
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_profile,
     _register_fit,
     _register_runs,
+    _register_size_scaling,
 ]
 
 

@@ -297,6 +297,8 @@ ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
     "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of the joint kappa"),
     "kappa_err": ("1 / lj length", "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
     "kappa2": ("1 / lj length^2", "signed kappa squared of the joint fit (negative: modified Bessel branch)"),
+    "kappa2_lo": ("1 / lj length^2", "lower end of the profile-likelihood interval of the joint kappa2"),
+    "kappa2_hi": ("1 / lj length^2", "upper end of the profile-likelihood interval of the joint kappa2"),
     "delta_bic": ("dimensionless", "BIC(classical) - BIC(screened) of the joint fit"),
     "likelihood_ratio": ("dimensionless", "(chi2_classical - chi2_screened) / error_scale^2 of the joint fit"),
     "error_scale": ("dimensionless", "factor the stated errors of the joint fit were scaled up by"),
