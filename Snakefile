@@ -33,4 +33,5 @@ rule all:
         "results/phase_map.nc",
         "results/phase_map_summary.nc",
         "results/report.html",
+        size_scaling_targets(),
         missing_run_outputs,

@@ -340,3 +340,12 @@ def test_a_second_sweep_in_the_same_directory_is_refused(tmp_path):
     finally:
         os.killpg(first.pid, signal.SIGKILL)
         first.wait()
+
+
+def test_size_scaling_joins_the_dag_from_three_sizes(tmp_path):
+    """Three sizes N add the size_scaling job; two do not (kappamap.sizescaling.MIN_SIZES)."""
+    workdir = make_copy(tmp_path / "wf")
+    three = write_config(workdir / "three.yaml", sweep={"n_atoms": [300, 400, 500]})
+    assert planned_jobs(workdir, "--configfile", str(three)).get("size_scaling") == 1
+    two = write_config(workdir / "two.yaml", sweep={"n_atoms": [400, 500]})
+    assert "size_scaling" not in planned_jobs(workdir, "--configfile", str(two))

@@ -10,6 +10,7 @@ from snakemake.utils import min_version, validate
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
+from kappamap.sizescaling import MIN_SIZES
 from kappamap.sweep import (
     PACK_KEYS,
     normalise_protocol,
@@ -158,6 +159,17 @@ def missing_run_outputs(wildcards):
             if every_run or os.path.isdir(root + os.path.dirname(paths[0])):
                 candidates += paths
     return [path for path in candidates if not os.path.exists(root + path)]
+
+
+def size_scaling_targets():
+    """The size-scaling outputs, when the sweep has at least kappamap.sizescaling.MIN_SIZES sizes."""
+    if RUNS.n_atoms.nunique() < MIN_SIZES:
+        return []
+    return [
+        "results/size_scaling.nc",
+        "results/size_scaling.png",
+        "results/size_scaling.pdf",
+    ]
 
 
 def claim():

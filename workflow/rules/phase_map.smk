@@ -63,3 +63,26 @@ rule report:
         runtime=10,
     script:
         "../../scripts/report.py"
+
+
+rule size_scaling:
+    input:
+        summary=rules.phase_map.output.summary,
+    output:
+        scaling="results/size_scaling.nc",
+        figure=report(
+            "results/size_scaling.png",
+            category="Phase map",
+            caption="../report/size_scaling.rst",
+        ),
+        pdf="results/size_scaling.pdf",
+    log:
+        "results/logs/size_scaling.log",
+    conda:
+        "../../envs/kappamap.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    script:
+        "../../scripts/size_scaling.py"
