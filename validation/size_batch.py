@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import resource
+import time
 import sys
 from pathlib import Path
 
@@ -54,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configfile", nargs="+", required=True)
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
+    start = time.perf_counter()
     config = load_config(args.configfile, base=REPO / "config" / "config.yaml")
     runs = run_table(config["sweep"], read_extra_points(REPO / config["extra_points"]))
     root = REPO / "results" / "runs" / f"protocol~{protocol_id(config['simulation'])}"
@@ -84,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
         "runs_done": len(done), "runs_configured": len(runs), "sizes_done": sizes,
         "missing_runs": missing, "python": platform.python_version(),
         "lammps_version": phase_map.attrs.get("lammps_version"),
+        "analysis_seconds": time.perf_counter() - start,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
     (out / "provenance.json").write_text(json.dumps(clean(provenance), indent=1) + "\n")
     for row in cost:
