@@ -88,17 +88,20 @@ def test_exact_screening_recovers_kappa_inf():
     assert fit.error_scale == 1.0  # chi2 = 0: the stated errors are kept
 
 
-def test_kappa_inf_interval_covers_the_truth_at_its_level():
-    """Known kappa_inf, kappa scattered by its stated error: the 68 % interval covers it
-    in at least 68 % of draws (the max(1, sqrt(chi2/dof)) scaling can only widen it)."""
+@pytest.mark.parametrize("true_sigma, low, high", [(0.04, 0.68, 0.90), (0.08, 0.65, 0.80)])
+def test_kappa_inf_interval_covers_the_truth_at_its_level(true_sigma, low, high):
+    """Known kappa_inf, kappa scattered by true_sigma, stated errors 0.04: the 68 % interval
+    covers the truth at least at its level when the errors are right (the Student t and
+    max(1, sqrt(chi2/dof)) can only widen it), and still near it when they are stated 2x
+    too small, as the joint fit's kappa intervals are (plain stated errors would give 49 %)."""
     rng = np.random.default_rng(7)
     r = r_out_of(SIZES, 0.647)
     covered, trials = 0, 2000
     for _ in range(trials):
-        kappa = 0.5 + 3.0 / r + rng.normal(0, 0.04, r.size)
+        kappa = 0.5 + 3.0 / r + rng.normal(0, true_sigma, r.size)
         fit = fit_kappa_inf(r, kappa, kappa - 0.04, kappa + 0.04)
         covered += fit.intercept_lo <= 0.5 <= fit.intercept_hi
-    assert 0.68 <= covered / trials <= 0.85
+    assert low <= covered / trials <= high
 
 
 def test_size_scaling_separates_screening_from_a_size_set_anomaly():
