@@ -365,3 +365,12 @@ def test_jobs_carry_their_expected_cost_as_priority(tmp_path):
     for k_n in ("2000", "200000"):
         near, far = (packs[f"n_atoms~500/k_n~{k_n}/phi~{phi}/drag_ratio~0.0035/seed~11"] for phi in ("0.6300", "0.7000"))
         assert near > far  # nearer jamming first
+
+
+def test_size_scaling_joins_the_dag_from_three_sizes(tmp_path):
+    """Three sizes N add the size_scaling job; two do not (kappamap.sizescaling.MIN_SIZES)."""
+    workdir = make_copy(tmp_path / "wf")
+    three = write_config(workdir / "three.yaml", sweep={"n_atoms": [300, 400, 500]})
+    assert planned_jobs(workdir, "--configfile", str(three)).get("size_scaling") == 1
+    two = write_config(workdir / "two.yaml", sweep={"n_atoms": [400, 500]})
+    assert "size_scaling" not in planned_jobs(workdir, "--configfile", str(two))
