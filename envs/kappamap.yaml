@@ -15,6 +15,8 @@ dependencies:
   - xarray>=2025.1,<2027
   - netcdf4>=1.7,<2
   - matplotlib>=3.9,<4
+  - jsonschema>=4.18,<5
+  - pyyaml>=6.0,<7
   - snakemake>=9.20,<10
   - pip:
       - lammps[mpi]>=2025.7.22,<2026
