@@ -31,6 +31,7 @@ from scipy.special import chdtrc
 
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
+from kappamap.fit.floating import R_OUT_FLOAT_RANGE, RADII_MODES, fit_floating, imposed_displacement
 from kappamap.fit.result import FitResult
 from kappamap.fit.search import (
     DEFAULT_GRID_STEP,
@@ -168,6 +169,9 @@ def fit_joint(
     inflate_errors: bool = True,
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
     rule: DecisionRule | None = None,
+    radii: str = "physical",
+    d_imposed: float | None = None,
+    r_out_range: tuple[float, float] = R_OUT_FLOAT_RANGE,
     **rule_fields: float,
 ) -> FitResult:
     """Fit all seeds of one parameter point at once: one kappa2, each seed its own errors.
@@ -196,6 +200,17 @@ def fit_joint(
         Covariance regularisation (see :mod:`kappamap.fit.covariance`).
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
+    radii : {"physical", "floating"}
+        ``"physical"`` (default): the model vanishes at the wall radius
+        ``r_out``.  ``"floating"``: the model's ``r_out`` is fitted too, in
+        ``r_out_range`` times ``r_out``, in both models (one parameter more
+        each), and ``r_in_fit`` is where the fitted field reaches
+        ``d_imposed`` (see :mod:`kappamap.fit.floating`).
+    d_imposed : float, optional
+        Imposed displacement of the inflated sphere's surface [lj length]
+        (floating mode only; None: ``r_in_fit`` is NaN).
+    r_out_range : (float, float)
+        Range of the fitted ``r_out`` in units of ``r_out`` (floating mode only).
 
     Returns
     -------
@@ -205,9 +220,11 @@ def fit_joint(
     Raises
     ------
     TypeError
-        For an unknown option; ValueError for ``kappa2_bounds`` with lo > hi or
-        arrays of unequal lengths.
+        For an unknown option; ValueError for ``kappa2_bounds`` with lo > hi,
+        arrays of unequal lengths or an unknown ``radii``.
     """
+    if radii not in RADII_MODES:
+        raise ValueError(f"radii must be one of {RADII_MODES}, got {radii!r}")
     decision = _rule_of(rule, rule_fields)
     res = FitResult(r_in=float(r_in), r_out=float(r_out), min_count=int(min_count),
                     inflate_errors=bool(inflate_errors), n_seeds=len(profiles),
@@ -242,6 +259,13 @@ def fit_joint(
     bounds = default_bounds([b.x for b in blocks]) if kappa2_bounds is None else (
         float(kappa2_bounds[0]), float(kappa2_bounds[1]))
     res.kappa2_search_min, res.kappa2_search_max = bounds
+    if radii == "floating":
+        problem_s, problem_c, scale2 = fit_floating(res, blocks, used, bounds, grid_step,
+                                                    bool(shared_amplitude), d_imposed, r_out_range)
+        _fill_d0(res, problem_s, scale2, problem_classical=problem_c)
+        _fill_evidence(res, problem_s, scale2)
+        classify(res, decision)
+        return res
     search = search_kappa(problem, bounds, grid_step)
     scale2 = _fill_fit(res, problem, search, inflate_errors, used)
     _fill_interval(res, problem, search, scale2)
@@ -307,16 +331,22 @@ def _fill_interval(res: FitResult, problem: Problem, search: Search, scale2: flo
     res.kappa_err = max(res.kappa_hi - res.kappa, res.kappa - res.kappa_lo)
 
 
-def _fill_d0(res: FitResult, problem: Problem, scale2: float) -> None:
-    """d0 of the mean amplitude, both models, with linearised errors."""
+def _fill_d0(res: FitResult, problem: Problem, scale2: float,
+             problem_classical: Problem | None = None) -> None:
+    """d0 of the mean amplitude, both models, with linearised errors.
+
+    ``problem_classical`` is the classical fit's problem when its ``r_out``
+    differs (floating radii); default ``problem``.
+    """
     r_in, R = res.r_in, problem.r_out
     if not (math.isfinite(r_in) and r_in > 0):
         return
-    bc_in = float(screened_basis(r_in, 0.0, R))
+    pc = problem if problem_classical is None else problem_classical
+    bc_in = float(screened_basis(r_in, 0.0, pc.r_out))
     res.d0_classical = res.amplitude_classical * bc_in
     scale_c = max(1.0, res.chi2_red_classical) if res.inflate_errors and math.isfinite(
         res.chi2_red_classical) else 1.0
-    res.d0_classical_err = _d0_error(problem, 0.0, _fitted(res.amplitudes_classical), r_in,
+    res.d0_classical_err = _d0_error(pc, 0.0, _fitted(res.amplitudes_classical), r_in,
                                      scale_c, vary_kappa=False)
     res.d0 = res.amplitude * float(screened_basis(r_in, res.kappa2, R))
     res.d0_err = _d0_error(problem, res.kappa2, _fitted(res.amplitudes), r_in, scale2,
@@ -432,12 +462,17 @@ def fit_dataset(ds: xr.Dataset, *, radius: str = "r_mean", use_cov: bool = True,
         ``FitResult.notes`` says so.
     **options
         Passed to :func:`fit_joint` (``r_spread`` overrides the dataset's ``r_std``).
+        With ``radii="floating"`` and no ``d_imposed``, ``d_imposed`` is
+        ``r_in - r_in_before`` of the dataset's attributes.
 
     Returns
     -------
     FitResult
     """
     profile, note = profile_input(ds, radius=radius, use_cov=use_cov)
+    if options.get("radii") == "floating" and options.get("d_imposed") is None:
+        options["d_imposed"] = imposed_displacement(float(ds.attrs.get("r_in", math.nan)),
+                                                    float(ds.attrs.get("r_in_before", math.nan)))
     if "r_spread" in options:
         profile.r_spread = options.pop("r_spread")
     res = fit_joint([profile], float(ds.attrs["r_out"]), float(ds.attrs.get("r_in", math.nan)),

@@ -38,6 +38,17 @@ class FitResult:
     ``reason`` says why a result is undetermined (empty otherwise); ``notes``
     states any fallback taken (seeds left out, diagonal errors for a profile
     without a covariance).
+
+    ``radii`` is the fit mode of the radii: ``"physical"`` (``r_out`` the
+    wall radius, ``d0`` at the physical ``r_in``) or ``"floating"``
+    (:mod:`kappamap.fit.floating`): then ``r_out_fit`` (screened) and
+    ``r_out_fit_classical`` are the fitted wall radii [lj length] in
+    ``[r_out_fit_min, r_out_fit_max]``, ``r_out_fit_lo, r_out_fit_hi`` their
+    Delta chi2 = error_scale**2 range at grid resolution, ``r_in_fit`` and
+    ``r_in_fit_classical`` the radii [lj length] where each fitted field
+    reaches the imposed displacement ``d_imposed`` [lj length] of the
+    inflated sphere's surface, and ``d0`` is still the model at the physical
+    ``r_in``.
     """
 
     response: str = "undetermined"
@@ -96,6 +107,18 @@ class FitResult:
     min_count: int = DEFAULT_MIN_COUNT
     inflate_errors: bool = True
     decision_rule: dict[str, float] = field(default_factory=dict)
+    # floating-radii mode (kappamap.fit.floating); NaN in the physical mode
+    radii: str = "physical"
+    r_out_fit: float = _NAN
+    r_out_fit_lo: float = _NAN
+    r_out_fit_hi: float = _NAN
+    r_out_fit_classical: float = _NAN
+    r_out_fit_min: float = _NAN
+    r_out_fit_max: float = _NAN
+    r_out_fit_at_bound: bool = False
+    r_in_fit: float = _NAN
+    r_in_fit_classical: float = _NAN
+    d_imposed: float = _NAN
     r_used: list[float] = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
