@@ -146,3 +146,33 @@ def test_floating_mode_on_real_runs_reads_the_imposed_displacement_from_the_prof
     assert fit.r_out_fit_max == pytest.approx(1.1 * ds.attrs["r_out"])
     assert fit.r_out_fit_min <= fit.r_out_fit <= fit.r_out_fit_max
     assert fit.chi2_screened <= fit_dataset(ds).chi2_screened + 1e-9
+
+
+def test_the_config_schema_refuses_an_unknown_radii_mode_by_name():
+    import copy
+
+    import yaml
+
+    from conftest import REPO
+    from kappamap.config import SCHEMA, validate_config
+    from kappamap.files import InputError
+
+    schema = yaml.safe_load(SCHEMA.read_text())
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    good = copy.deepcopy(config)
+    good.setdefault("analysis", {})["radii"] = "floating"
+    validate_config(good, schema)
+    config.setdefault("analysis", {})["radii"] = "free"
+    with pytest.raises(InputError, match="analysis.radii"):
+        validate_config(config, schema)
+
+
+def test_kappamap_fit_radii_floating_prints_the_fitted_radii(tmp_path):
+    from kappamap.cli import main
+
+    out = tmp_path / "fit.json"
+    name = sorted(DATA.glob("*.nc"))[0]
+    assert main(["fit", str(name), "--radii", "floating", "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["radii"] == "floating" and record["n_params_screened"] == 3
+    assert record["r_out_fit_min"] <= record["r_out_fit"] <= record["r_out_fit_max"]

@@ -37,7 +37,7 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
                 figure_path: str | Path, shell_width: float = 1.0, min_count: int = 10,
                 r_min: float | None = None, r_max: float | None = None,
                 d2min_cutoff: float = 2.0, centre_id: int = 1,
-                wall_exclusion: float = DEFAULT_WALL_EXCLUSION) -> dict[str, Any]:
+                wall_exclusion: float = DEFAULT_WALL_EXCLUSION, radii: str = "physical") -> dict[str, Any]:
     """Profile and fit one run; write its profile (netCDF) and figure; return the result record.
 
     Parameters
@@ -59,6 +59,8 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     wall_exclusion : float
         Particles within this distance of the wall are left out of the profile
         [lj length] (see :func:`kappamap.profile.profile_dataset`).
+    radii : {"physical", "floating"}
+        Fit mode of the radii (see :mod:`kappamap.fit.floating`).
 
     Returns
     -------
@@ -76,13 +78,14 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     ds.attrs["converged"] = int(bool(record.get("converged")))
     ds.attrs["lammps_version"] = record.get("lammps_version", "unknown")
     write_profile(ds, profile_path)
-    fit = fit_dataset(ds, min_count=min_count, r_min=r_min, r_max=r_max)
+    fit = fit_dataset(ds, min_count=min_count, r_min=r_min, r_max=r_max, radii=radii)
     figure = plot_run(ds, fit, title=run_title(record))
     figure.savefig(figure_path, dpi=110)
     result = dict(record)
     result["fit"] = fit.to_dict()
     result["fit"]["options"] = {"shell_width": shell_width, "min_count": min_count,
-                                "r_min": r_min, "r_max": r_max, "wall_exclusion": wall_exclusion}
+                                "r_min": r_min, "r_max": r_max, "wall_exclusion": wall_exclusion,
+                                "radii": radii}
     result["profile"] = {name: np.asarray(ds[name].values, dtype=float).tolist()
                          for name in PROFILE_VARIABLES if name in ds.variables}
     result["profile"].update(r_out=r_out, r_in=float(ds.attrs["r_in"]), shell_width=float(shell_width),

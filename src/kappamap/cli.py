@@ -27,6 +27,9 @@ FIT_UNITS: dict[str, str] = {
     "d0": "lj length", "d0_err": "lj length", "d0_classical": "lj length",
     "d0_classical_err": "lj length", "r_min_fit": "lj length", "r_max_fit": "lj length",
     "r_in": "lj length", "r_out": "lj length",
+    "r_out_fit": "lj length", "r_out_fit_lo": "lj length", "r_out_fit_hi": "lj length",
+    "r_out_fit_classical": "lj length", "r_out_fit_min": "lj length", "r_out_fit_max": "lj length",
+    "r_in_fit": "lj length", "r_in_fit_classical": "lj length", "d_imposed": "lj length",
 }
 
 
@@ -91,6 +94,10 @@ def _register_fit(sub: argparse._SubParsersAction) -> None:
                    help="search |kappa| <= this [1/lj length] (default pi / (2 shell spacing))")
     p.add_argument("--no-inflate", action="store_true",
                    help="do not scale errors by sqrt(chi2/dof) when it exceeds 1")
+    p.add_argument("--radii", choices=("physical", "floating"), default="physical",
+                   help="physical (default): the models vanish at the wall radius; floating: r_out is "
+                        "fitted too (0.9-1.1 x the wall radius) and r_in_fit is where the fit reaches "
+                        "the imposed displacement r_in - r_in_before (docs/fit.md)")
     p.set_defaults(func=_cmd_fit)
 
 
@@ -127,7 +134,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         raise InputError(f"{args.profile}: not a kappamap profile (no 'd_r' on coordinate 'r')")
     min_count = DEFAULT_MIN_COUNT if args.min_count is None else args.min_count
     opts: dict[str, Any] = {"min_count": min_count, "r_min": args.r_min,
-                            "r_max": args.r_max, "inflate_errors": not args.no_inflate}
+                            "r_max": args.r_max, "inflate_errors": not args.no_inflate,
+                            "radii": args.radii}
     if args.kappa_max is not None:
         opts["kappa2_bounds"] = (-args.kappa_max**2, args.kappa_max**2)
     res = fit_dataset(ds, **opts)

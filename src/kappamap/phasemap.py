@@ -103,7 +103,7 @@ FLAGS = {
 }
 
 
-FIT_OPTION_KEYS = ("min_count", "r_min", "r_max", "inflate_errors", "cov_eigen_floor",
+FIT_OPTION_KEYS = ("min_count", "r_min", "r_max", "inflate_errors", "cov_eigen_floor", "radii",
                    *DecisionRule().as_dict())
 """Keys of a config's ``analysis`` section that are fit options (decision thresholds included)."""
 
@@ -308,6 +308,9 @@ ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
     "n_seeds_used": ("dimensionless", "seeds with enough usable shells, fitted jointly"),
     "r_min_fit": ("lj length", "smallest radius of a fitted shell"),
     "r_max_fit": ("lj length", "largest radius of a fitted shell"),
+    "r_out_fit": ("lj length", "fitted r_out of the joint screened fit (analysis.radii floating; else NaN)"),
+    "r_in_fit": ("lj length", "radius where the joint screened fit reaches the imposed displacement "
+                              "(analysis.radii floating; else NaN)"),
 }
 """FitResult fields stored in the summary (unit, long_name)."""
 
@@ -341,6 +344,16 @@ def seed_profiles(members: list[Mapping[str, Any]]) -> tuple[list[Any], list[str
     return inputs, notes
 
 
+def imposed_displacement_of(record: Mapping[str, Any]) -> float:
+    """Imposed displacement of a run's inflated sphere's surface [lj length]: ``r_in (1 - 1 / (1 + p / 100))``.
+
+    ``r_in`` is the inflated radius of the record's profile, ``p`` the inflation in percent.
+    """
+    r_in = float(record["profile"]["r_in"])
+    percent = float(record["inflation"]["inflation_percent"])
+    return r_in * (1.0 - 1.0 / (1.0 + percent / 100.0))
+
+
 def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
               shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> dict[str, Any]:
     """Joint fit of all seeds of one parameter point (one kappa2, each seed its own errors).
@@ -359,8 +372,11 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
         if np.nanmax(values) - np.nanmin(values) > 1e-9 * np.nanmax(np.abs(values)):
             notes.append(f"seeds differ in {name} ({np.nanmin(values):.6g} to {np.nanmax(values):.6g} "
                          f"lj length); the seed mean is used")
+    options = dict(fit_options or {})
+    if options.get("radii") == "floating" and options.get("d_imposed") is None:
+        options["d_imposed"] = float(np.nanmean([imposed_displacement_of(m) for m in members]))
     fit = fit_joint(inputs, float(np.nanmean(r_out)), float(np.nanmean(r_in)),
-                    shared_amplitude=shared_amplitude, **(fit_options or {})).to_dict()
+                    shared_amplitude=shared_amplitude, **options).to_dict()
     fit["notes"] = "; ".join(filter(None, [fit["notes"], *notes]))
     return fit
 
@@ -479,6 +495,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
+        fit_radii=str((fit_options or {}).get("radii", "physical")),
         ensemble_fit=("joint fit of all seeds: one kappa2, each seed its own shell covariance and "
                       + ("one shared amplitude" if shared_amplitude else "its own amplitude")),
         ensemble_sem_method=", ".join(methods),

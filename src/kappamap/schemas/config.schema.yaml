@@ -301,6 +301,17 @@ properties:
         type: [number, "null"]
         exclusiveMinimum: 0
         default: null
+      radii:
+        description: >-
+          Fit mode of the radii. physical: both models vanish at the wall radius and d0 is taken at the
+          inflated sphere's radius. floating: r_out is fitted too (0.9 to 1.1 times the wall radius, one
+          parameter more in both models' BIC), and r_in is fitted as the radius where the field reaches
+          the imposed displacement of the inflated sphere's surface, as arXiv 2209.05311 let both float
+          (see docs/fit.md#floating-radii).
+        unit: "-"
+        type: string
+        enum: [physical, floating]
+        default: physical
       wall_exclusion:
         description: >-
           Particles whose centre lies within this distance of the wall (r > r_out - wall_exclusion)
