@@ -188,10 +188,51 @@ def _cmd_runs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _register_paper_table(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "paper-table",
+        help="the paper's cases (arXiv 2209.05311) fitted in both fit modes of the radii, beside its values",
+        description="Find the runs of the paper's cases (N = 42876: k_n = 2e5 phi = 0.70 +30 %; k_n = 2000 "
+                    "phi = 0.647 +10 % and +30 %; k_n = 2000 phi = 0.649 +30 %) among the inputs, fit all "
+                    "seeds of each case jointly with physical and with floating radii, and write "
+                    "PREFIX.nc, PREFIX.csv and PREFIX.md: class, kappa with its interval, d0, beside the "
+                    "paper's values. Inputs are result.json files or phase maps (their run_dir variable "
+                    "names each run's directory, relative to the directory the workflow ran in).",
+    )
+    p.add_argument("inputs", nargs="+", help="phase_map.nc and/or result.json files")
+    p.add_argument("--out", required=True, help="output prefix, e.g. results/paper_table")
+    p.add_argument("--configfile", default=None,
+                   help="config whose analysis section gives the fit options (default: the fits' defaults)")
+    p.add_argument("--n-atoms", type=int, default=None,
+                   help="match runs of this N instead of the paper's 42876 (e.g. a smaller study)")
+    p.set_defaults(func=_cmd_paper_table)
+
+
+def _cmd_paper_table(args: argparse.Namespace) -> int:
+    from kappamap.files import load_yaml
+    from kappamap.papertable import build_paper_table, options_from_config, records_from_inputs, write_paper_table
+
+    for path in args.inputs:
+        check_input_file(path, "phase map or result record")
+    out_dir = Path(args.out).parent
+    if not out_dir.is_dir():
+        raise InputError(f"{out_dir}: output directory does not exist")
+    config = load_yaml(args.configfile, "config file") if args.configfile else None
+    try:
+        records = records_from_inputs(args.inputs)
+    except (ValueError, FileNotFoundError) as exc:
+        raise InputError(str(exc)) from None
+    ds = build_paper_table(records, fit_options=options_from_config(config), n_atoms=args.n_atoms)
+    for path in write_paper_table(ds, args.out):
+        print(path)
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_profile,
     _register_fit,
     _register_runs,
+    _register_paper_table,
 ]
 
 
