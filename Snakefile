@@ -1,6 +1,11 @@
 # kappamap: quasi-elastic versus anomalous (dipole-screened) response of 3D
 # amorphous packings to an inflated centre sphere.  See README.md.
 
+from kappamap.files import load_yaml
+
+# Snakemake's own message for a YAML syntax error names neither file nor line
+load_yaml("config/config.yaml", "config file")
+
 
 configfile: "config/config.yaml"
 

@@ -19,6 +19,10 @@ the GLS fit.  Measured:
 Run (writes validation/results/calibration.json):
 
     .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3]
+
+With ``--radii floating`` the surrogates are fitted in the floating-radii mode
+(the nulls are the same: classical truth vanishing at the wall);
+``validation/results/calibration_floating.json`` was made with it.
 """
 
 from __future__ import annotations
@@ -81,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="surrogates per run for the shell-mean variance check (no fit)")
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
     ap.add_argument("--seed", type=int, default=20261215)
+    ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
+                    help="fit mode of the radii (kappamap.fit.floating)")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -120,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             for _ in range(args.per_run):
                 sur = surrogate(rd, residual, truth, edges, r_out, rng)
                 ds = profile_from_radial(sur, r_out, slab_half_width=None, wall_exclusion=wx)
-                fr = fit_dataset(ds)
+                fr = fit_dataset(ds, radii=args.radii)
                 fits.append({"point": point, "run": str(run_dir.relative_to(args.runs)), "truth": name,
                              "kappa_true": kappa, "response": fr.response, "delta_bic": fr.delta_bic,
                              "kappa": fr.kappa, "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo,
@@ -200,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         "variance_correction": DEFAULT_CORRECTION,
         "surrogate_shell_mean_scaling": "none (plain sign flips); the scaled variant is only checked",
         "wall_exclusion": wx,
+        "radii": args.radii,
         "runs": len(run_dirs),
         "points": sorted({f"N={p[0]},k_n={p[1]:g},phi={p[2]:g},inflation={p[3]:g}" for p in check}),
         "surrogates_per_run_and_truth": args.per_run,
