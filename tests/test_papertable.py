@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -118,3 +119,24 @@ def test_runs_of_two_drag_ratios_are_refused():
     records[0]["parameters"]["drag_ratio"] = 0.01
     with pytest.raises(ValueError, match="drag ratios"):
         build_paper_table(records)
+
+
+def test_paper_table_command_from_a_phase_map(tmp_path, monkeypatch):
+    from kappamap.phasemap import build_phase_map, read_records, write_netcdf
+
+    monkeypatch.chdir(tmp_path)  # run_dir is relative to the workflow's directory
+    paths = []
+    for i, rec in enumerate(synthetic_records()):
+        path = Path("results") / "runs" / f"run{i}" / "result.json"
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps(rec))
+        paths.append(path)
+    write_netcdf(build_phase_map(read_records(paths)), "results/phase_map.nc")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["paper-table", str(tmp_path / "results" / "phase_map.nc"), "-d", str(tmp_path),
+                 "--out", str(tmp_path / "table")]) == 0
+    table = xr.load_dataset(tmp_path / "table.nc")
+    assert table.sel(case=SOFT_649.name)["n_seeds"].item() == 3
+    assert table.sel(case=SOFT_649.name, radii="floating")["response"].item() == "anomalous"

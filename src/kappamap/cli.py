@@ -201,15 +201,19 @@ def _register_paper_table(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("inputs", nargs="+", help="phase_map.nc and/or result.json files")
     p.add_argument("--out", required=True, help="output prefix, e.g. results/paper_table")
-    p.add_argument("--configfile", default=None,
-                   help="config whose analysis section gives the fit options (default: the fits' defaults)")
+    p.add_argument("--configfile", nargs="*", default=[],
+                   help="config files merged over config/config.yaml, as the workflow read them; their "
+                        "analysis section gives the fit options")
+    p.add_argument("-d", "--directory", default=".",
+                   help="the workflow's working directory: where config/config.yaml is and the phase "
+                        "map's run_dir paths start (default: the current directory)")
     p.add_argument("--n-atoms", type=int, default=None,
                    help="match runs of this N instead of the paper's 42876 (e.g. a smaller study)")
     p.set_defaults(func=_cmd_paper_table)
 
 
 def _cmd_paper_table(args: argparse.Namespace) -> int:
-    from kappamap.files import load_yaml
+    from kappamap.config import load_config
     from kappamap.papertable import build_paper_table, options_from_config, records_from_inputs, write_paper_table
 
     for path in args.inputs:
@@ -217,9 +221,11 @@ def _cmd_paper_table(args: argparse.Namespace) -> int:
     out_dir = Path(args.out).parent
     if not out_dir.is_dir():
         raise InputError(f"{out_dir}: output directory does not exist")
-    config = load_yaml(args.configfile, "config file") if args.configfile else None
+    workdir = Path(args.directory)
+    base = workdir / "config" / "config.yaml"
+    config = load_config(args.configfile, base=base) if (args.configfile or base.is_file()) else None
     try:
-        records = records_from_inputs(args.inputs)
+        records = records_from_inputs(args.inputs, workdir=workdir)
     except (ValueError, FileNotFoundError) as exc:
         raise InputError(str(exc)) from None
     ds = build_paper_table(records, fit_options=options_from_config(config), n_atoms=args.n_atoms)

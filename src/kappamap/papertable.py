@@ -259,8 +259,11 @@ def write_paper_table(ds: xr.Dataset, prefix: str | Path) -> list[Path]:
     return paths
 
 
-def records_from_inputs(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
-    """Result records from ``result.json`` files and/or phase maps (``*.nc``, via their ``run_dir``)."""
+def records_from_inputs(paths: Sequence[str | Path], workdir: str | Path = ".") -> list[dict[str, Any]]:
+    """Result records from ``result.json`` files and/or phase maps (``*.nc``, via their ``run_dir``).
+
+    A relative ``run_dir`` is taken from ``workdir`` (the workflow's working directory).
+    """
     result_paths: list[Path] = []
     for path in map(Path, paths):
         if path.suffix == ".nc":
@@ -268,7 +271,7 @@ def records_from_inputs(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
                 if "run_dir" not in pm:
                     raise ValueError(f"{path}: not a phase map (no run_dir variable)")
                 dirs = {str(v) for v in np.ravel(pm["run_dir"].values) if str(v)}
-            result_paths += sorted(Path(d) / "result.json" for d in dirs)
+            result_paths += sorted(Path(workdir) / d / "result.json" for d in dirs)
         else:
             result_paths.append(path)
     missing = [str(p) for p in result_paths if not p.is_file()]
