@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -176,3 +177,33 @@ def test_kappamap_fit_radii_floating_prints_the_fitted_radii(tmp_path):
     record = json.loads(out.read_text())
     assert record["radii"] == "floating" and record["n_params_screened"] == 3
     assert record["r_out_fit_min"] <= record["r_out_fit"] <= record["r_out_fit_max"]
+
+
+@pytest.mark.workflow
+def test_analysis_radii_floating_refits_a_finished_sweep_without_rerunning_lammps(tiny_sweep, tmp_path):
+    """On a copy of the finished tiny sweep: only the analyses and the aggregates run again."""
+    import shutil
+
+    import yaml
+
+    from conftest import snakemake
+
+    workdir = tmp_path / "sweep"
+    shutil.copytree(tiny_sweep, workdir, symlinks=True)
+    config = yaml.safe_load((workdir / "tiny.yaml").read_text())
+    config.setdefault("analysis", {})["radii"] = "floating"
+    (workdir / "floating.yaml").write_text(yaml.safe_dump(config))
+    dry = snakemake(workdir, "-n", "--configfile", "floating.yaml")
+    stats = (dry.stdout + dry.stderr).split("Job stats:")[1]
+    planned = {m.group(1) for m in re.finditer(r"^(\w+)\s+\d+$", stats, flags=re.M)}
+    assert "analyse" in planned and not {"pack", "inflate"} & planned, planned
+    snakemake(workdir, "--configfile", "floating.yaml")
+    results = sorted((workdir / "results" / "runs").glob("protocol~*/**/result.json"))
+    assert results
+    for path in results:
+        fit = json.loads(path.read_text())["fit"]
+        assert fit["radii"] == "floating" and fit["options"]["radii"] == "floating"
+        assert fit["n_params_screened"] == fit["n_params_classical"] + 1
+    with xr.open_dataset(workdir / "results" / "phase_map_summary.nc") as summary:
+        assert summary.attrs["fit_radii"] == "floating"
+        assert "r_out_fit" in summary and "r_in_fit" in summary
