@@ -143,7 +143,6 @@ class FloatingProfile:
     def __post_init__(self) -> None:
         self.problems = [Problem(blocks=self.blocks, r_out=float(R), shared_amplitude=self.shared_amplitude)
                          for R in self.r_out_grid]
-        self.r_out = float(np.median(self.r_out_grid))  # for the grid step of the kappa search
 
     def profile(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                                      NDArray[np.bool_]]:
@@ -216,6 +215,10 @@ class FloatingProfile:
 
         opt = minimize_scalar(chi2, bounds=(a, b), method="bounded", options={"xatol": 1e-4 * h})
         R, c = float(opt.x), float(opt.fun)
+        nearest = float(self.r_out_grid[int(np.argmin(np.abs(self.r_out_grid - r_start)))])
+        c_grid = chi2(nearest)  # the bounded search never evaluates its ends
+        if c_grid < c:
+            R, c = nearest, c_grid
         at_bound = abs(R - lo) < 1e-3 * h or abs(R - hi) < 1e-3 * h
         return R, c, at_bound
 
