@@ -207,3 +207,15 @@ def test_analysis_radii_floating_refits_a_finished_sweep_without_rerunning_lammp
     with xr.open_dataset(workdir / "results" / "phase_map_summary.nc") as summary:
         assert summary.attrs["fit_radii"] == "floating"
         assert "r_out_fit" in summary and "r_in_fit" in summary
+
+
+def test_floating_mode_uses_its_own_calibrated_threshold_unless_one_is_given():
+    from kappamap.fit import DecisionRule
+    from kappamap.fit.floating import DELTA_BIC_ANOMALOUS_FLOATING
+
+    y, sem = truth(0.3, 0.9, 24.8), np.full(R_SHELLS.size, 0.01)
+    args = (R_SHELLS, y, sem, None, R_WALL, 0.65)
+    assert fit_profile(*args, radii="floating").decision_rule["delta_bic_anomalous"] == DELTA_BIC_ANOMALOUS_FLOATING
+    assert fit_profile(*args, radii="floating", delta_bic_anomalous=6).decision_rule["delta_bic_anomalous"] == 6
+    assert fit_profile(*args, radii="floating", rule=DecisionRule()).decision_rule["delta_bic_anomalous"] == 8
+    assert fit_profile(*args).decision_rule["delta_bic_anomalous"] == 8

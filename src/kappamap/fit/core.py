@@ -31,7 +31,13 @@ from scipy.special import chdtrc
 
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
-from kappamap.fit.floating import R_OUT_FLOAT_RANGE, RADII_MODES, fit_floating, imposed_displacement
+from kappamap.fit.floating import (
+    DELTA_BIC_ANOMALOUS_FLOATING,
+    R_OUT_FLOAT_RANGE,
+    RADII_MODES,
+    fit_floating,
+    imposed_displacement,
+)
 from kappamap.fit.result import FitResult
 from kappamap.fit.search import (
     DEFAULT_GRID_STEP,
@@ -205,7 +211,9 @@ def fit_joint(
         ``r_out``.  ``"floating"``: the model's ``r_out`` is fitted too, in
         ``r_out_range`` times ``r_out``, in both models (one parameter more
         each), and ``r_in_fit`` is where the fitted field reaches
-        ``d_imposed`` (see :mod:`kappamap.fit.floating`).
+        ``d_imposed`` (see :mod:`kappamap.fit.floating`); its default
+        "anomalous" threshold is ``DELTA_BIC_ANOMALOUS_FLOATING`` = 12
+        (calibrated) unless ``rule`` or ``delta_bic_anomalous`` is given.
     d_imposed : float, optional
         Imposed displacement of the inflated sphere's surface [lj length]
         (floating mode only; None: ``r_in_fit`` is NaN).
@@ -225,6 +233,8 @@ def fit_joint(
     """
     if radii not in RADII_MODES:
         raise ValueError(f"radii must be one of {RADII_MODES}, got {radii!r}")
+    if radii == "floating" and rule is None and "delta_bic_anomalous" not in rule_fields:
+        rule_fields = {**rule_fields, "delta_bic_anomalous": DELTA_BIC_ANOMALOUS_FLOATING}
     decision = _rule_of(rule, rule_fields)
     res = FitResult(r_in=float(r_in), r_out=float(r_out), min_count=int(min_count),
                     inflate_errors=bool(inflate_errors), n_seeds=len(profiles),

@@ -26,6 +26,10 @@ Parameters and ranges
 * Classical: ``K + 1`` parameters (K amplitudes, ``r_out``); screened:
   ``K + 2``.  ``delta_bic`` compares the two with these counts, so the
   classical model gets the same freedom in ``r_out`` as the screened one.
+* The "anomalous" threshold is :data:`DELTA_BIC_ANOMALOUS_FLOATING` = 12
+  unless the caller gives a rule or ``delta_bic_anomalous``: on real-noise
+  nulls the floating mode at 8 calls 2.8 +- 1.0 % of classical truths
+  anomalous, at 12 1.4 +- 0.7 % (the physical rule's rate at 8).
 
 Method
 ------
@@ -61,6 +65,7 @@ from kappamap.fit.search import (
 from kappamap.models import screened_basis
 
 __all__ = ["RADII_MODES", "R_OUT_FLOAT_RANGE", "R_OUT_GRID_POINTS", "R_IN_FLOAT_MIN",
+           "DELTA_BIC_ANOMALOUS_FLOATING",
            "FloatingProfile", "fit_floating", "effective_r_in", "imposed_displacement"]
 
 #: the fit modes of the radii: the physical r_in and wall r_out, or both fitted.
@@ -71,6 +76,11 @@ R_OUT_FLOAT_RANGE = (0.9, 1.1)
 R_OUT_GRID_POINTS = 41
 #: profiled chi2 evaluations up to this many kappa2 values refine r_out exactly (else: grid parabola).
 EXACT_PROFILE_MAX = 32
+#: delta_bic threshold of "anomalous" in the floating mode, unless a rule is given.  Calibrated
+#: on the same 288 real-noise classical surrogates as the physical rule
+#: (validation/results/calibration_floating.json): 12 gives 1.4 +- 0.7 % false "anomalous",
+#: the physical rule's rate at its threshold 8; 8 would give 2.8 +- 1.0 % here.
+DELTA_BIC_ANOMALOUS_FLOATING = 12.0
 #: smallest fitted r_in [lj length].
 R_IN_FLOAT_MIN = 0.05
 
