@@ -27,6 +27,9 @@ FIT_UNITS: dict[str, str] = {
     "d0": "lj length", "d0_err": "lj length", "d0_classical": "lj length",
     "d0_classical_err": "lj length", "r_min_fit": "lj length", "r_max_fit": "lj length",
     "r_in": "lj length", "r_out": "lj length",
+    "r_out_fit": "lj length", "r_out_fit_lo": "lj length", "r_out_fit_hi": "lj length",
+    "r_out_fit_classical": "lj length", "r_out_fit_min": "lj length", "r_out_fit_max": "lj length",
+    "r_in_fit": "lj length", "r_in_fit_classical": "lj length", "d_imposed": "lj length",
 }
 
 
@@ -91,6 +94,10 @@ def _register_fit(sub: argparse._SubParsersAction) -> None:
                    help="search |kappa| <= this [1/lj length] (default pi / (2 shell spacing))")
     p.add_argument("--no-inflate", action="store_true",
                    help="do not scale errors by sqrt(chi2/dof) when it exceeds 1")
+    p.add_argument("--radii", choices=("physical", "floating"), default="physical",
+                   help="physical (default): the models vanish at the wall radius; floating: r_out is "
+                        "fitted too (0.9-1.1 x the wall radius) and r_in_fit is where the fit reaches "
+                        "the imposed displacement r_in - r_in_before (docs/fit.md)")
     p.set_defaults(func=_cmd_fit)
 
 
@@ -127,7 +134,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         raise InputError(f"{args.profile}: not a kappamap profile (no 'd_r' on coordinate 'r')")
     min_count = DEFAULT_MIN_COUNT if args.min_count is None else args.min_count
     opts: dict[str, Any] = {"min_count": min_count, "r_min": args.r_min,
-                            "r_max": args.r_max, "inflate_errors": not args.no_inflate}
+                            "r_max": args.r_max, "inflate_errors": not args.no_inflate,
+                            "radii": args.radii}
     if args.kappa_max is not None:
         opts["kappa2_bounds"] = (-args.kappa_max**2, args.kappa_max**2)
     res = fit_dataset(ds, **opts)
@@ -220,6 +228,51 @@ def _cmd_size_scaling(args: argparse.Namespace) -> int:
               f"[{float(c.kappa_inf_lo):.3g}, {float(c.kappa_inf_hi):.3g}] 1/lj length, "
               f"d(delta_bic)/d(ln N) = {float(c.delta_bic_slope):.3g} +- {float(c.delta_bic_slope_err):.2g}, "
               f"{int(c.n_sizes)} sizes")
+
+
+def _register_paper_table(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "paper-table",
+        help="the paper's cases (arXiv 2209.05311) fitted in both fit modes of the radii, beside its values",
+        description="Find the runs of the paper's cases (N = 42876: k_n = 2e5 phi = 0.70 +30 %; k_n = 2000 "
+                    "phi = 0.647 +10 % and +30 %; k_n = 2000 phi = 0.649 +30 %) among the inputs, fit all "
+                    "seeds of each case jointly with physical and with floating radii, and write "
+                    "PREFIX.nc, PREFIX.csv and PREFIX.md: class, kappa with its interval, d0, beside the "
+                    "paper's values. Inputs are result.json files or phase maps (their run_dir variable "
+                    "names each run's directory, relative to the directory the workflow ran in).",
+    )
+    p.add_argument("inputs", nargs="+", help="phase_map.nc and/or result.json files")
+    p.add_argument("--out", required=True, help="output prefix, e.g. results/paper_table")
+    p.add_argument("--configfile", nargs="*", default=[],
+                   help="config files merged over config/config.yaml, as the workflow read them; their "
+                        "analysis section gives the fit options")
+    p.add_argument("-d", "--directory", default=".",
+                   help="the workflow's working directory: where config/config.yaml is and the phase "
+                        "map's run_dir paths start (default: the current directory)")
+    p.add_argument("--n-atoms", type=int, default=None,
+                   help="match runs of this N instead of the paper's 42876 (e.g. a smaller study)")
+    p.set_defaults(func=_cmd_paper_table)
+
+
+def _cmd_paper_table(args: argparse.Namespace) -> int:
+    from kappamap.config import load_config
+    from kappamap.papertable import build_paper_table, options_from_config, records_from_inputs, write_paper_table
+
+    for path in args.inputs:
+        check_input_file(path, "phase map or result record")
+    out_dir = Path(args.out).parent
+    if not out_dir.is_dir():
+        raise InputError(f"{out_dir}: output directory does not exist")
+    workdir = Path(args.directory)
+    base = workdir / "config" / "config.yaml"
+    config = load_config(args.configfile, base=base) if (args.configfile or base.is_file()) else None
+    try:
+        records = records_from_inputs(args.inputs, workdir=workdir)
+    except (ValueError, FileNotFoundError) as exc:
+        raise InputError(str(exc)) from None
+    ds = build_paper_table(records, fit_options=options_from_config(config), n_atoms=args.n_atoms)
+    for path in write_paper_table(ds, args.out):
+        print(path)
     return 0
 
 
@@ -228,6 +281,9 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_fit,
     _register_runs,
     _register_size_scaling,
+
+
+    _register_paper_table,
 ]
 
 
