@@ -168,33 +168,74 @@ def test_summary_classes_fractions_and_flags():
         assert summary[name].attrs["units"], name
 
 
-def test_tabulated_grid_equals_direct_evaluation(monkeypatch):
-    """Joint fits read the global grid's basis from a spline table; it matches direct evaluation."""
-    from kappamap.fit import search
+def _brute_force(profiles, r_out, r_in):
+    """Reference search: the same profile chi2 on a grid 8x finer, scipy's bounded minimiser around
+    every grid minimum, and brentq for the interval ends (tolerances 1e-12)."""
+    from scipy.optimize import brentq, minimize_scalar
 
-    rng = np.random.default_rng(21)
-    sem = 2e-3 / R
-    cov = correlated_cov(sem)
-    profiles = []
-    for _ in range(3):
-        mean, r_mean, r_std = shell_moments(0.25, amp_of(0.25))
-        profiles.append(ProfileInput(r=r_mean + 0.01 * rng.standard_normal(R.shape), r_spread=r_std, count=COUNT,
-                                     d_r=mean + np.linalg.cholesky(cov) @ rng.standard_normal(R.shape),
-                                     d_r_sem=sem, cov=cov))
-    tab = fit_joint(profiles, R_OUT, R_IN)
-    blocks = [search.Block(x=np.asarray(p.r), spread=np.asarray(p.r_spread), y=np.zeros(len(R)),
-                           whiten=search.Whitener(sem=sem)) for p in profiles]
-    problem = search.Problem(blocks=blocks, r_out=R_OUT)
-    grid = search._grid(-1.5, 1.5, 751)
-    direct = np.concatenate(problem.bases(search.signed_kappa2(grid)), axis=1)
-    table = search._basis_table(R_OUT, 0.125, -1.5, 1.5, 751)
-    q = problem._quad
-    raw = problem._whitened(table(q) / q**2)
-    np.testing.assert_allclose(np.concatenate(raw, axis=1), direct, rtol=1e-7, atol=1e-9 * np.abs(direct).max())
-    monkeypatch.setattr(search, "TABLE_MIN_BLOCKS", 100)
-    ref = fit_joint(profiles, R_OUT, R_IN)
-    for key in ("kappa2", "kappa_lo", "kappa_hi", "delta_bic", "chi2_screened"):
-        assert getattr(tab, key) == pytest.approx(getattr(ref, key), rel=1e-6), key
+    from kappamap.fit import search
+    from kappamap.fit.core import _blocks
+
+    blocks = _blocks(profiles, r_out, r_in, r_out, 10, 1e-3)[0]
+    problem = search.Problem(blocks=blocks, r_out=r_out)
+    lo2, hi2 = search.default_bounds([b.x for b in blocks])
+    grid = np.union1d(np.linspace(-math.sqrt(-lo2), math.sqrt(hi2), 8 * int(math.ceil(
+        2 * math.sqrt(hi2) / (0.1 / r_out))) + 1), [0.0])
+    chi = problem.fit(search.signed_kappa2(grid))[0]
+
+    def f(s):
+        return problem.chi2_at(float(search.signed_kappa2(s)))
+
+    i = int(np.argmin(chi))
+    opt = minimize_scalar(f, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]), method="bounded",
+                          options={"xatol": 1e-12})
+    s_best, c_best = (opt.x, opt.fun) if opt.fun < min(chi[i], f(0.0)) else (
+        (0.0, f(0.0)) if f(0.0) <= chi[i] else (grid[i], chi[i]))
+    n = problem.n_data
+    scale2 = max(1.0, c_best / (n - len(blocks) - 1))
+    thr = c_best + scale2
+    inside = np.flatnonzero(chi <= thr)
+    left, right = min(s_best, grid[inside[0]]), max(s_best, grid[inside[-1]])
+    outer_lo, outer_hi = grid[grid < left], grid[grid > right]
+    s_lo = brentq(lambda s: f(s) - thr, outer_lo[-1], left, xtol=1e-12) if len(outer_lo) else None
+    s_hi = brentq(lambda s: f(s) - thr, right, outer_hi[0], xtol=1e-12) if len(outer_hi) else None
+    return s_best, s_lo, s_hi, c_best  # None: the interval reaches the search range
+
+
+def test_fast_search_equals_brute_force_on_real_profiles():
+    """The vectorised search (grid, two-pass refinement, batched interval ends) against a brute-force
+    reference, on the real seed profiles of tests/data (N = 4000, 8 seeds): every seed alone and the
+    joint fit of all 8."""
+    import json
+    from pathlib import Path
+
+    from kappamap.fit import profile_input
+
+    data = json.loads((Path(__file__).parent / "data" / "seed_profiles_n4000.json").read_text())
+    profiles = [profile_input(run["profile"])[0] for run in data["runs"]]
+    r_out, r_in = data["runs"][0]["profile"]["r_out"], data["runs"][0]["profile"]["r_in"]
+    for group in [[p] for p in profiles] + [profiles]:
+        fit = fit_joint(group, r_out, r_in)
+        s_best, s_lo, s_hi, c_best = _brute_force(group, r_out, r_in)
+        assert fit.chi2_screened == pytest.approx(c_best, rel=1e-9, abs=1e-9)
+        assert math.copysign(fit.kappa, fit.kappa2) == pytest.approx(s_best, abs=1e-6)
+        assert fit.kappa_interval_at_bound == (s_lo is None or s_hi is None)
+        for value, ref in ((fit.kappa2_lo, s_lo), (fit.kappa2_hi, s_hi)):
+            if ref is not None:
+                assert math.copysign(math.sqrt(abs(value)), value) == pytest.approx(ref, abs=1e-7)
+
+
+def test_closed_form_basis_equals_spherical_bessel_functions():
+    from scipy.special import spherical_jn, spherical_yn
+
+    from kappamap.models import screened_basis
+
+    r = np.linspace(0.5, R_OUT - 0.1, 300)
+    for k in (0.1, 0.3, 0.8, 1.5, 3.0):
+        ref = 3 * k * R_OUT**2 * (spherical_jn(1, k * r) * spherical_yn(1, k * R_OUT)
+                                  - spherical_yn(1, k * r) * spherical_jn(1, k * R_OUT))
+        np.testing.assert_allclose(screened_basis(r, k * k, R_OUT), ref, rtol=1e-9,
+                                   atol=1e-12 * np.abs(ref).max())
 
 
 def test_old_records_with_negative_kappa2_count_as_fast_decay():

@@ -42,3 +42,53 @@ def write_results(path: Path, payload: dict) -> None:
     """Write a results file (indented JSON), creating its folder."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(clean(payload), indent=1) + "\n")
+
+
+def find_runs(root: Path) -> list[Path]:
+    """Every run directory under ``root`` with a record (``run.json``) and its final dump.
+
+    The directory layout is not interpreted: runs are grouped by their records
+    (:func:`point_of`), never by path names.
+    """
+    return sorted(p.parent for p in Path(root).rglob("run.json") if (p.parent / "state.dump").exists())
+
+
+def packing_of(record: dict) -> tuple:
+    """Key of a run's packing: every parameter of its record (seed included), sorted by name."""
+    return tuple(sorted((k, _hashable(v)) for k, v in record["parameters"].items()))
+
+
+def point_of(record: dict) -> tuple:
+    """Key of a run's parameter point: its packing key without the seed, plus the inflation [%]."""
+    return tuple(kv for kv in packing_of(record) if kv[0] != "seed") + (
+        ("inflation_percent", float(record["inflation"]["inflation_percent"])),)
+
+
+def point_label(point: tuple) -> str:
+    """Short label of a point key (N, k_n, phi, drag ratio, inflation)."""
+    d = dict(point)
+    return (f"N={d.get('n_atoms')},k_n={d.get('k_n'):g},phi={d.get('phi'):g},"
+            f"drag_ratio={d.get('drag_ratio'):g},inflation={d.get('inflation_percent'):g}")
+
+
+def packing_folds(records: list[dict]) -> list[int]:
+    """Two-fold split of the packings: within every packing point, alternate seeds by rank.
+
+    Both inflations of one packing share its disorder, so they get the same
+    fold.  Returns the fold (0 or 1) of every record.
+    """
+    groups: dict = {}
+    for rec in records:
+        base = tuple(kv for kv in packing_of(rec) if kv[0] != "seed")
+        groups.setdefault(base, set()).add(rec["parameters"]["seed"])
+    rank = {(b, s): i for b, seeds in groups.items() for i, s in enumerate(sorted(seeds))}
+    return [rank[(tuple(kv for kv in packing_of(r) if kv[0] != "seed"), r["parameters"]["seed"])] % 2
+            for r in records]
+
+
+def _hashable(v: Any) -> Any:
+    if isinstance(v, float):
+        return round(v, 10)
+    if isinstance(v, (list, dict)):
+        return json.dumps(v, sort_keys=True)
+    return v

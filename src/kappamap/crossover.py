@@ -225,29 +225,36 @@ def crossover_pressure(
 def _logistic_fit_batch(x: NDArray, y: NDArray, ridge: float, max_iter: int = 50) -> tuple[NDArray, NDArray]:
     """:func:`logistic_fit` of every row of ``x``, ``y`` (shape (n_replicas, n)) at once.
 
-    Newton iterations on all rows together; returns the intercepts and slopes, shape (n_replicas,).
+    Newton iterations on all rows together; a row stops iterating once its own
+    step is below 1e-10 (the rows are independent), so the cost follows the rows
+    that still move.  Returns the intercepts and slopes, shape (n_replicas,).
     """
     x0 = x.mean(axis=1, keepdims=True)
     xs = x.std(axis=1, keepdims=True)
     xs = np.where(xs > 0, xs, 1.0)
-    u = (x - x0) / xs
-    penalty = ridge / (xs[:, 0] ** 2)
+    u_all = (x - x0) / xs
+    penalty_all = ridge / (xs[:, 0] ** 2)
     beta = np.zeros((x.shape[0], 2))
+    active = np.arange(x.shape[0])
     for _ in range(max_iter):
-        eta = beta[:, :1] + beta[:, 1:] * u
+        u, yy, penalty, bet = u_all[active], y[active], penalty_all[active], beta[active]
+        eta = bet[:, :1] + bet[:, 1:] * u
         prob = 0.5 * (1.0 + np.tanh(0.5 * eta))
         weight = prob * (1.0 - prob)
-        resid = y - prob
-        grad = np.stack([resid.sum(axis=1), (resid * u).sum(axis=1) - penalty * beta[:, 1]], axis=1)
+        resid = yy - prob
+        g0 = resid.sum(axis=1)
+        g1 = (resid * u).sum(axis=1) - penalty * bet[:, 1]
         h00 = weight.sum(axis=1) + 1e-12
-        h01 = (weight * u).sum(axis=1)
-        h11 = (weight * u * u).sum(axis=1) + penalty + 1e-12
+        wu = weight * u
+        h01 = wu.sum(axis=1)
+        h11 = (wu * u).sum(axis=1) + penalty + 1e-12
         det = h00 * h11 - h01 * h01
-        step = np.stack([(h11 * grad[:, 0] - h01 * grad[:, 1]) / det,
-                         (h00 * grad[:, 1] - h01 * grad[:, 0]) / det], axis=1)
-        beta = beta + step
-        if np.max(np.abs(step)) < 1e-10:
+        step = np.stack([(h11 * g0 - h01 * g1) / det, (h00 * g1 - h01 * g0) / det], axis=1)
+        beta[active] = bet + step
+        moving = np.max(np.abs(step), axis=1) >= 1e-10
+        if not moving.any():
             break
+        active = active[moving]
     b = beta[:, 1] / xs[:, 0]
     a = beta[:, 0] - b * x0[:, 0]
     return a, b
@@ -264,7 +271,12 @@ def _censored_crossings(x: NDArray, y: NDArray, slope: float, x_lo: float, x_hi:
     """
     falling = slope < 0  # anomalous at low pressure
     all_one, all_zero = y.all(axis=1), ~y.any(axis=1)
-    a, b = _logistic_fit_batch(x, y.astype(float), ridge)
+    # replicas with one class only have no finite optimum (the intercept runs off) and are
+    # replaced below; fitting only the others saves the iterations they would take
+    both = ~(all_one | all_zero)
+    a, b = np.zeros(len(y)), np.zeros(len(y))
+    if both.any():
+        a[both], b[both] = _logistic_fit_batch(x[both], y[both].astype(float), ridge)
     with np.errstate(divide="ignore", invalid="ignore"):
         star = np.where(b != 0, -a / b, np.nan)
     star = np.where(np.sign(b) != np.sign(slope), np.nan, star)

@@ -58,7 +58,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import spherical_jn, spherical_yn
 
 __all__ = [
     "classical_basis",
@@ -216,11 +215,14 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
 
     osc = ~ser & (k2 > 0)
     if osc.any():
+        # 3 k R^2 [j1(k r) y1(k R) - y1(k r) j1(k R)] in closed form: with j1(x) = (sin x - x cos x)/x^2
+        # and y1(x) = -(cos x + x sin x)/x^2 the cross product is
+        # [(1 + k^2 r R) sin(k (R - r)) - k (R - r) cos(k (R - r))] / (k^2 r R)^2
+        # (one sine and one cosine; no cancellation between large products as k r grows)
         k = q_abs[osc]
-        a, b = k * r[osc], k * R
-        out[osc] = 3.0 * k * R**2 * (
-            spherical_jn(1, a) * spherical_yn(1, b) - spherical_yn(1, a) * spherical_jn(1, b)
-        )
+        rr = r[osc]
+        phase = k * delta[osc]
+        out[osc] = 3.0 * ((1.0 + k * k * rr * R) * np.sin(phase) - phase * np.cos(phase)) / (k**3 * rr * rr)
 
     mod = ~ser & (k2 < 0)
     if mod.any():

@@ -39,7 +39,11 @@ from kappamap.models import classical_basis
 from kappamap.profile import RadialDisplacement
 from kappamap.shellnoise import real_harmonics, variance_factor
 
-__all__ = ["SECTOR_DIRECTIONS", "sector_index", "classical_amplitude", "clean_residual", "surrogate"]
+__all__ = ["SECTOR_DIRECTIONS", "sector_index", "classical_amplitude", "clean_residual", "surrogate",
+           "DEFAULT_RADIAL_BLOCK"]
+
+#: shells per radial block of independent sign flips (see :func:`surrogate` and docs/error-model.md).
+DEFAULT_RADIAL_BLOCK: int | None = None
 
 
 def _icosahedron() -> NDArray[np.float64]:
@@ -147,6 +151,7 @@ def surrogate(
     rng: np.random.Generator,
     *,
     shell_mean_factor: tuple[float, ...] | None = None,
+    radial_block: int | None = DEFAULT_RADIAL_BLOCK,
 ) -> RadialDisplacement:
     """One surrogate run: known truth plus the sign-flipped real residual.
 
@@ -168,6 +173,11 @@ def surrogate(
         Coefficients of the variance factor ``g(x)`` (see
         :func:`kappamap.shellnoise.variance_factor`) that scales each shell's
         mean deviation by ``sqrt(g)``; None keeps the flipped field as it is.
+    radial_block : int or None
+        Signs are drawn independently per sector and per block of this many
+        consecutive shells (block boundaries on shell edges, at a random
+        phase); None: one sign per sector for all shells (cones spanning the
+        whole radius).  Default :data:`DEFAULT_RADIAL_BLOCK`.
 
     Returns
     -------
@@ -175,8 +185,19 @@ def surrogate(
         ``rd`` with ``d_r`` replaced (the 3D displacement is the radial one).
     """
     unit = rd.rel_before / rd.r[:, None]
-    signs = rng.choice([-1.0, 1.0], size=len(SECTOR_DIRECTIONS))
-    noise = signs[sector_index(unit, _random_rotation(rng))] * np.nan_to_num(residual)
+    sector = sector_index(unit, _random_rotation(rng))
+    if radial_block is None:
+        signs = rng.choice([-1.0, 1.0], size=len(SECTOR_DIRECTIONS))
+        flip = signs[sector]
+    else:
+        if int(radial_block) < 1:
+            raise ValueError(f"radial_block must be a positive number of shells or None, got {radial_block}")
+        m = int(radial_block)
+        shell = np.clip(np.searchsorted(edges, rd.r, side="right") - 1, 0, len(edges) - 2)
+        block = (shell + int(rng.integers(m))) // m
+        signs = rng.choice([-1.0, 1.0], size=(int(block.max()) + 1, len(SECTOR_DIRECTIONS)))
+        flip = signs[block, sector]
+    noise = flip * np.nan_to_num(residual)
     if shell_mean_factor is not None:
         idx = np.searchsorted(edges, rd.r, side="right") - 1
         n_shells = len(edges) - 1

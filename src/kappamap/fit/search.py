@@ -12,8 +12,8 @@ The profile chi2 has several local minima once ``kappa r_out > pi``, so it is
 first evaluated on a grid uniform in the signed ``kappa = sign(kappa2)
 sqrt|kappa2|`` with step ``grid_step / r_out`` (default 0.1 rad of phase
 across the system), then refined between the neighbours of the best grid
-point by successive vectorised zooms (each round 9 points in one basis call,
-4x narrower; a final parabola).  ``kappa2 = 0`` (the classical
+point in two vectorised passes (65 and 17 points, one basis call each) and a
+final parabola.  ``kappa2 = 0`` (the classical
 model) is on the grid, so ``chi2_screened <= chi2_classical``.  The default
 search range is ``|kappa| <= pi / (2 h)`` with ``h`` the median shell spacing
 (:data:`DEFAULT_KAPPA_MAX_FACTOR` = 0.5 of the Nyquist limit): a wavelength
@@ -31,13 +31,11 @@ to ``kappa = sqrt|kappa2|``; when the ``kappa2`` interval contains 0,
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
 
 from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
@@ -103,27 +101,6 @@ class Block:
         return self.whiten(shell_basis(self.x, self.spread, kappa2, r_out))
 
 
-#: radial node spacing of the tabulated basis of a joint fit's global grid [lj length].
-TABLE_SPACING = 0.02
-#: joint fits of at least this many seeds evaluate the global grid from the table.
-TABLE_MIN_BLOCKS = 2
-
-
-@functools.lru_cache(maxsize=4)
-def _basis_table(r_out: float, r_lo: float, s_lo: float, s_hi: float, n_grid: int) -> CubicSpline:
-    """Cubic spline in r of ``r**2 b(r; kappa2)`` on the kappa grid, for ``r_lo <= r <= r_out``.
-
-    ``r**2 b`` is smooth down to r = 0 (``b`` goes like 1/r**2 there); with
-    node spacing :data:`TABLE_SPACING` the relative interpolation error is
-    about ``(k h)**4 / 384 < 1e-8`` for the default search range.
-    """
-    grid = _grid(s_lo, s_hi, n_grid)
-    nodes = np.linspace(r_lo, r_out, max(8, int(math.ceil((r_out - r_lo) / TABLE_SPACING)) + 1))
-    with np.errstate(all="ignore"):
-        values = nodes**2 * screened_basis(nodes[None, :], signed_kappa2(grid)[:, None], r_out)
-    return CubicSpline(nodes, values, axis=1)
-
-
 def _grid(s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
     grid = np.linspace(s_lo, s_hi, n_grid)
     return np.union1d(grid, [0.0]) if s_lo < 0 < s_hi else grid
@@ -181,15 +158,8 @@ class Problem:
         return self._profile(self.bases(np.atleast_1d(np.asarray(kappa2, dtype=float))))
 
     def fit_grid(self, s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
-        """Profile chi2 on the global grid (:func:`_grid`); joint fits read the basis from a cached table."""
-        if len(self.blocks) < TABLE_MIN_BLOCKS:
-            return self.fit(signed_kappa2(_grid(s_lo, s_hi, n_grid)))[0]
-        q_min = float(self._quad.min())
-        r_lo = 2.0 ** math.floor(math.log2(q_min)) if q_min > 0 else 1e-3
-        table = _basis_table(float(self.r_out), r_lo, float(s_lo), float(s_hi), int(n_grid))
-        with np.errstate(all="ignore"):
-            raw = table(self._quad) / self._quad**2
-        return self._profile(self._whitened(raw))[0]
+        """Profile chi2 on the global grid (:func:`_grid`), direct basis evaluation in one call."""
+        return self.fit(signed_kappa2(_grid(s_lo, s_hi, n_grid)))[0]
 
     def _profile(self, bases: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         m = bases[0].shape[0]
@@ -275,66 +245,91 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
                   chi2_classical=chi2_c, step=ds, at_bound=at_bound)
 
 
-#: points per evaluation of the vectorised refinement (one basis call each).
-ZOOM_POINTS = 9
-#: rounds of the minimum's refinement (each 4x narrower) and of an interval end's (each 8x narrower).
-ZOOM_ROUNDS_MINIMUM = 7
-ZOOM_ROUNDS_CROSSING = 3
+#: points of the refinement's first pass over the bracket of the best grid point (one basis call),
+#: and of its second pass over the bracket of the best of those (bracket / 32 / 16 in all).
+ZOOM_POINTS_COARSE = 65
+ZOOM_POINTS_FINE = 17
+#: points per end and pass of an interval end's bisection; both ends share one basis call per pass.
+CROSSING_POINTS = 17
+CROSSING_PASSES = 2
+
+
+def _parabola_vertex(s: NDArray[np.float64], c: NDArray[np.float64], i: int) -> float | None:
+    """Vertex of the parabola through points ``i - 1, i, i + 1`` when it is a minimum inside them."""
+    if not (0 < i < len(s) - 1 and np.all(np.isfinite(c[i - 1:i + 2]))):
+        return None
+    x0, x1, x2 = s[i - 1:i + 2]
+    y0, y1, y2 = c[i - 1:i + 2]
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    A = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+    B = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
+    if not A > 0:
+        return None
+    xv = float(-B / (2 * A))
+    return xv if x0 <= xv <= x2 else None
 
 
 def _zoom_minimum(problem: Problem, a: float, b: float) -> tuple[float, float]:
-    """Minimum of the profile chi2 in signed kappa on [a, b] by successive vectorised zooms.
+    """Minimum of the profile chi2 in signed kappa on [a, b] in two vectorised passes and a parabola.
 
-    Every round evaluates :data:`ZOOM_POINTS` points in one basis call and
-    keeps the two intervals around the best one (4x narrower); after
-    :data:`ZOOM_ROUNDS_MINIMUM` rounds (bracket / 4**7) a parabola through the best three points gives
-    the final estimate (kept only if it is better).
+    The first pass evaluates :data:`ZOOM_POINTS_COARSE` points on [a, b], the
+    second :data:`ZOOM_POINTS_FINE` points between the neighbours of the best
+    one (so the final spacing is (b - a) / 512, about 4e-5 / r_out); a parabola
+    through the best three points gives the final estimate, kept only if it is
+    better.  Three basis calls in all.
     """
-    s, c = np.array([a]), np.array([np.inf])
-    for _ in range(ZOOM_ROUNDS_MINIMUM):
-        s = np.linspace(a, b, ZOOM_POINTS)
-        c = problem.fit(signed_kappa2(s))[0]
-        i = int(np.argmin(c))
-        a, b = float(s[max(i - 1, 0)]), float(s[min(i + 1, len(s) - 1)])
+    s = np.linspace(a, b, ZOOM_POINTS_COARSE)
+    c = problem.fit(signed_kappa2(s))[0]
+    i = int(np.argmin(c))
+    a, b = float(s[max(i - 1, 0)]), float(s[min(i + 1, len(s) - 1)])
+    s = np.linspace(a, b, ZOOM_POINTS_FINE)
+    c = problem.fit(signed_kappa2(s))[0]
     i = int(np.argmin(c))
     best_s, best_c = float(s[i]), float(c[i])
-    if 0 < i < len(s) - 1 and np.all(np.isfinite(c[i - 1:i + 2])):
-        x0, x1, x2 = s[i - 1:i + 2]
-        y0, y1, y2 = c[i - 1:i + 2]
-        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
-        A = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
-        B = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
-        if A > 0:
-            xv = float(-B / (2 * A))
-            if x0 <= xv <= x2:
-                cv = problem.chi2_at(float(signed_kappa2(xv)))
-                if cv < best_c:
-                    best_s, best_c = xv, cv
+    xv = _parabola_vertex(s, c, i)
+    if xv is not None:
+        cv = problem.chi2_at(float(signed_kappa2(xv)))
+        if cv < best_c:
+            best_s, best_c = xv, cv
     return best_s, best_c
 
 
-def _zoom_crossing(problem: Problem, s_out: float, s_in: float, thr: float) -> float:
-    """Where the profile chi2 crosses ``thr`` between ``s_out`` (above) and ``s_in`` (below).
+def _zoom_crossings(problem: Problem, brackets: list[tuple[float, float]], thr: float) -> list[float]:
+    """Where the profile chi2 crosses ``thr`` in each bracket ``(s_out, s_in)`` (chi2 above at s_out).
 
-    Vectorised bisection: :data:`ZOOM_POINTS` points per round, the bracket
-    narrows 8x per round (bracket / 8**3); linear interpolation in the last bracket.  Returns
-    ``s_in`` if the bracket does not straddle ``thr``.
+    Vectorised bisection of all brackets at once: each pass evaluates
+    :data:`CROSSING_POINTS` points per bracket (s_out included) in one basis
+    call and keeps the first sub-interval, walking inwards from ``s_out``,
+    whose inner end is at or below ``thr``; :data:`CROSSING_PASSES` passes
+    narrow a bracket 256-fold, and a linear interpolation in the last one gives
+    the crossing.  A bracket that does not straddle ``thr`` (``s_out`` not
+    above it, or no point at or below it) returns ``s_in``.
     """
-    a, b = s_out, s_in
-    fa = problem.chi2_at(float(signed_kappa2(a))) - thr
-    if not fa > 0:
-        return s_in
-    for _ in range(ZOOM_ROUNDS_CROSSING):
-        s = np.linspace(a, b, ZOOM_POINTS)
-        f = problem.fit(signed_kappa2(s))[0] - thr
-        below = np.nonzero(f <= 0)[0]
-        if not len(below):
-            return s_in
-        j = int(below[0])  # first point at or below thr, walking inwards from s_out
-        if j == 0:
-            return float(a)
-        a, b, fa, fb = float(s[j - 1]), float(s[j]), float(f[j - 1]), float(f[j])
-    return float(a + (b - a) * fa / (fa - fb)) if fa != fb else float(b)
+    k = CROSSING_POINTS
+    lo = np.array([b[0] for b in brackets], dtype=float)
+    hi = np.array([b[1] for b in brackets], dtype=float)
+    result = hi.copy()
+    live = np.ones(len(brackets), dtype=bool)
+    fa, fb = np.zeros(len(brackets)), np.zeros(len(brackets))
+    for n_pass in range(CROSSING_PASSES):
+        idx = np.flatnonzero(live)
+        if not len(idx):
+            break
+        s = np.linspace(lo[idx], hi[idx], k, axis=1)  # (n_live, k), s[:, 0] = s_out
+        f = problem.fit(signed_kappa2(s.ravel()))[0].reshape(s.shape) - thr
+        for row, j in enumerate(idx):
+            if n_pass == 0 and not f[row, 0] > 0:
+                result[j], live[j] = hi[j], False
+                continue
+            below = np.flatnonzero(f[row] <= 0)
+            if not len(below):
+                result[j], live[j] = hi[j], False
+                continue
+            m = int(below[0])
+            lo[j], hi[j], fa[j], fb[j] = s[row, m - 1], s[row, m], f[row, m - 1], f[row, m]
+    for j in np.flatnonzero(live):
+        result[j] = lo[j] + (hi[j] - lo[j]) * fa[j] / (fa[j] - fb[j]) if fa[j] != fb[j] else hi[j]
+    return [float(v) for v in result]
 
 
 def kappa_interval(problem: Problem, search: Search, delta_chi2: float
@@ -352,17 +347,20 @@ def kappa_interval(problem: Problem, search: Search, delta_chi2: float
     left_in = min(s_best, float(grid[inside[0]])) if len(inside) else s_best
     right_in = max(s_best, float(grid[inside[-1]])) if len(inside) else s_best
 
-    def crossing(s_out: float, s_in: float) -> float:
-        return _zoom_crossing(problem, s_out, s_in, thr)
-
     at_bound = False
     below, above = grid[grid < left_in], grid[grid > right_in]
+    brackets = []
     if len(below):
-        s_l = crossing(float(below[-1]), left_in)
+        brackets.append((float(below[-1]), left_in))
+    if len(above):
+        brackets.append((float(above[0]), right_in))
+    ends = _zoom_crossings(problem, brackets, thr) if brackets else []
+    if len(below):
+        s_l = ends.pop(0)
     else:
         s_l, at_bound = left_in, True
     if len(above):
-        s_r = crossing(float(above[0]), right_in)
+        s_r = ends.pop(0)
     else:
         s_r, at_bound = right_in, True
     return s_l, s_r, at_bound

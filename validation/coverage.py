@@ -1,0 +1,288 @@
+"""Coverage of the kappa interval on real noise: diagnosis and two independent injection tests.
+
+Test 1, **surrogates** (:mod:`kappamap.surrogates`): a real run's cleaned,
+sign-flipped residual plus a known truth, profiled with the error model and
+fitted with the GLS fit.  Run for the sign-flip blocks given by ``--blocks``
+(``none``: one sign per angular sector for all shells; ``m``: a sign per
+sector and per block of ``m`` shells).
+
+Test 2, **seed scatter** (the ground truth): per parameter point, each seed's
+shell-mean deviation from the point's seed mean, times sqrt(n / (n - 1)),
+plus a known truth averaged over that seed's own particles, fitted with that
+run's own covariance ``d_r_cov``.  Each seed's own classical fit (amplitude by
+GLS) is taken off its shell means before the mean over seeds is formed, so the
+seed-to-seed scatter of the amplitude (a nuisance that the fit absorbs) is not
+counted as noise.  Every deviation is used with both signs (the noise is
+symmetric), and a joint fit of all seeds of a point is made with random signs
+per seed.
+
+The choice of the sign-flip block: the surrogates' inter-shell correlations of
+the shell means are compared with the seeds' (both in units of the error
+model), on fold 0 of the packings (seeds alternating by rank within every
+packing point); the block with the closest lag-1 to lag-3 correlations is
+chosen there, and its coverage is quoted on fold 1 (out of fold).
+
+Run (writes validation/results/coverage_n<N>.json, one file per N in the runs):
+
+    .venv/bin/python validation/coverage.py --runs RUNS_DIR [--per-run 3] [--blocks none,1,2,3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kappamap.fit import fit_dataset, fit_joint, profile_input
+from kappamap.models import classical_basis
+from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
+from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from calibrate import KAPPAS, binomial, load_run, shell_means  # noqa: E402
+from common import find_runs, git_commit, packing_folds, point_label, point_of, write_results  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+LAGS = (1, 2, 3)
+
+
+def parse_block(text: str) -> int | None:
+    return None if text.strip().lower() == "none" else int(text)
+
+
+def fit_row(fr, kappa_true: float, **extra) -> dict:
+    return {"kappa_true": kappa_true, "response": fr.response, "delta_bic": fr.delta_bic, "kappa": fr.kappa,
+            "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
+            "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr, "error_scale": fr.error_scale,
+            "chi2_red_screened": fr.chi2_red_screened, **extra}
+
+
+def pull(f: dict) -> float:
+    """(kappa_hat - kappa_true) / half-width on the truth's side; |pull| <= 1 means covered."""
+    d = f["kappa"] - f["kappa_true"]
+    hw = (f["kappa_hi"] - f["kappa"]) if d < 0 else (f["kappa"] - f["kappa_lo"])
+    if not (math.isfinite(hw) and math.isfinite(d)):
+        return math.nan
+    return d / hw if hw > 0 else (0.0 if d == 0 else math.copysign(math.inf, d))
+
+
+def summary(fs: list[dict]) -> dict:
+    """Coverage, side of the misses, pull statistics and bias against width of screened-truth fits."""
+    fs = [f for f in fs if math.isfinite(f["kappa_lo"]) and math.isfinite(f["kappa_hi"])]
+    if not fs:
+        return {"n": 0}
+    n = len(fs)
+    below = sum(f["kappa_true"] < f["kappa_lo"] for f in fs)
+    above = sum(f["kappa_true"] > f["kappa_hi"] for f in fs)
+    p = np.array([pull(f) for f in fs])
+    p = p[np.isfinite(p)]
+    err = np.array([f["kappa"] - f["kappa_true"] for f in fs])
+    width = np.array([f["kappa_hi"] - f["kappa_lo"] for f in fs])
+    out = {"n": n, "coverage": binomial(n - below - above, n),
+           "truth_below_interval": below / n, "truth_above_interval": above / n,
+           "pull_median": float(np.median(p)) if len(p) else math.nan,
+           "pull_robust_sd": float(1.4826 * np.median(np.abs(p - np.median(p)))) if len(p) else math.nan,
+           "expected_coverage_from_pull_sd": (float(math.erf(1 / (math.sqrt(2) * 1.4826 * np.median(
+               np.abs(p - np.median(p)))))) if len(p) else math.nan),
+           "kappa_error_mean": float(np.mean(err)), "kappa_error_median": float(np.median(err)),
+           "half_width_median": float(np.median(width) / 2),
+           "anomalous": binomial(sum(f["response"] == "anomalous" for f in fs), n)}
+    if n >= 9:  # bias against width: mean error in the width terciles
+        cuts = np.quantile(width, [1 / 3, 2 / 3])
+        out["kappa_error_by_width_tercile"] = [
+            {"width_max": float(w_hi), "kappa_error_mean": float(np.mean(err[sel])),
+             "coverage": float(np.mean(np.abs(np.array([pull(f) for f in np.array(fs)[sel]])) <= 1))}
+            for w_hi, sel in ((cuts[0], width <= cuts[0]), (cuts[1], (width > cuts[0]) & (width <= cuts[1])),
+                              (float(width.max()), width > cuts[1]))]
+    return out
+
+
+def report(fits: list[dict]) -> dict:
+    """Summaries by truth, and for screened truth split by kappa, inflation, point and fold."""
+    out: dict = {}
+    classical = [f for f in fits if f["kappa_true"] == 0]
+    if classical:
+        resp = collections.Counter(f["response"] for f in classical)
+        out["classical"] = {"n": len(classical), "responses": dict(resp),
+                            "false_anomalous": binomial(resp.get("anomalous", 0), len(classical))}
+    screened = [f for f in fits if f["kappa_true"] > 0]
+    out["screened_all"] = summary(screened)
+    for split in ("kappa_true", "inflation", "point", "fold"):
+        groups = collections.defaultdict(list)
+        for f in screened:
+            groups[f[split]].append(f)
+        out[f"by_{split}"] = {str(k): summary(v) for k, v in sorted(groups.items())}
+    return out
+
+
+def pooled_lag_correlation(vectors: list[np.ndarray], lags=LAGS) -> list[float]:
+    """Mean correlation at each lag of vectors already scaled to unit stated variance, pooled."""
+    out = []
+    for lag in lags:
+        num = den_a = den_b = 0.0
+        for v in vectors:
+            a, b = v[:, :-lag], v[:, lag:]
+            ok = np.isfinite(a) & np.isfinite(b)
+            num += float(np.sum(np.where(ok, a * b, 0)))
+            den_a += float(np.sum(np.where(ok, a * a, 0)))
+            den_b += float(np.sum(np.where(ok, b * b, 0)))
+        out.append(num / math.sqrt(den_a * den_b) if den_a > 0 and den_b > 0 else math.nan)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=Path, required=True, help="a directory holding run directories (any layout)")
+    ap.add_argument("--out", default=str(HERE / "results" / "coverage_n{n_atoms}.json"),
+                    help="output path; {n_atoms} is replaced by N")
+    ap.add_argument("--per-run", type=int, default=3, help="surrogates per run, truth and block")
+    ap.add_argument("--check-per-run", type=int, default=24, help="surrogates per run for the correlation check")
+    ap.add_argument("--blocks", default="none,1,2,3", help="sign-flip blocks in shells (none: whole radius)")
+    ap.add_argument("--joint-replicas", type=int, default=16, help="joint seed-scatter fits per point and truth")
+    ap.add_argument("--seed", type=int, default=20261217)
+    args = ap.parse_args(argv)
+    blocks = [parse_block(b) for b in args.blocks.split(",")]
+    rng = np.random.default_rng(args.seed)
+    t0 = time.time()
+    wx = DEFAULT_WALL_EXCLUSION
+    runs = []
+    for run_dir in find_runs(args.runs):
+        record, rd = load_run(run_dir)
+        r_out = float(record["derived"]["r_out"])
+        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
+        keep = rd.r <= r_out - wx
+        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
+        fr = fit_dataset(real)
+        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
+        runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
+                     "real": real, "amp_gls": fr.amplitude_classical, "residual": residual, "amp": amp, "bc": bc,
+                     "point": point_of(record), "n_atoms": int(record["parameters"]["n_atoms"]),
+                     "inflation": float(record["inflation"]["inflation_percent"])})
+    for run, fold in zip(runs, packing_folds([r["record"] for r in runs])):
+        run["fold"] = fold
+        run["stated_sd"] = np.sqrt(np.diag(run["real"]["d_r_cov"].to_numpy()))
+    print(f"{len(runs)} runs loaded, {time.time() - t0:.0f} s", flush=True)
+    for n_atoms in sorted({r["n_atoms"] for r in runs}):
+        out = study(args, [r for r in runs if r["n_atoms"] == n_atoms], blocks, rng, t0)
+        write_results(Path(args.out.format(n_atoms=n_atoms)), out)
+    return 0
+
+
+def seed_deviations(runs: list[dict]) -> dict:
+    """Per point: each seed's deviation from the point's seed mean of (shell means - own classical fit)."""
+    points = collections.defaultdict(list)
+    for r in runs:
+        points[r["point"]].append(r)
+    for seeds in points.values():
+        e = np.array([s["real"]["d_r"].to_numpy() - s["amp_gls"] * s["bc"] for s in seeds])
+        n = len(seeds)
+        with np.errstate(invalid="ignore"):
+            mean = np.nanmean(e, axis=0) if n > 1 else np.full(e.shape[1], np.nan)
+        for s, row in zip(seeds, e):
+            s["dev"] = (row - mean) * math.sqrt(n / (n - 1)) if n > 1 else np.full_like(row, np.nan)
+    return points
+
+
+def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: float) -> dict:
+    n_atoms = runs[0]["n_atoms"]
+    points = seed_deviations(runs)
+    # 1. inter-shell correlation of the shell means: seeds against surrogates, per fold
+    corr = {"seed": {}, "surrogates": {}}
+    for fold in (0, 1):
+        vec = [np.array([s["dev"] / s["stated_sd"] for s in seeds if s["fold"] == fold]) for seeds in points.values()]
+        corr["seed"][f"fold{fold}"] = pooled_lag_correlation([v for v in vec if len(v)])
+    for block in blocks:
+        per_fold: dict = {0: [], 1: []}
+        for r in runs:
+            truth0 = classical_truth(r["amp"], r["r_out"])
+            m = np.array([shell_means(surrogate(r["rd"], r["residual"], truth0, r["edges"], r["r_out"], rng,
+                                                radial_block=block), r["edges"], r["keep"])
+                          for _ in range(args.check_per_run)])
+            per_fold[r["fold"]].append((m - m.mean(axis=0)) / r["stated_sd"])
+        corr["surrogates"][str(block)] = {f"fold{f}": pooled_lag_correlation(v) for f, v in per_fold.items() if v}
+    def mismatch(block: str, fold: int) -> float:
+        a, b = corr["surrogates"][block][f"fold{fold}"], corr["seed"][f"fold{fold}"]
+        return float(sum((x - y) ** 2 for x, y in zip(a, b)))
+    chosen = min(corr["surrogates"], key=lambda b: mismatch(b, 0))
+    print(f"N={n_atoms}: seed lag correlations {np.round(corr['seed']['fold0'], 2)}, chosen block {chosen} "
+          f"({time.time() - t0:.0f} s)", flush=True)
+
+    # 2. test 1: surrogates, single-run fits
+    sur_fits: dict = {str(b): [] for b in blocks}
+    for n_run, r in enumerate(runs):
+        d0 = r["amp"] * float(classical_basis(r["rd"].r_in, r["r_out"]))
+        truths = [(0.0, classical_truth(r["amp"], r["r_out"]))] + [
+            (k, screened_truth(k, d0, r["rd"].r_in, r["r_out"])) for k in KAPPAS]
+        for block in blocks:
+            for kappa, truth in truths:
+                for _ in range(args.per_run):
+                    sur = surrogate(r["rd"], r["residual"], truth, r["edges"], r["r_out"], rng, radial_block=block)
+                    ds = profile_from_radial(sur, r["r_out"], slab_half_width=None, wall_exclusion=DEFAULT_WALL_EXCLUSION)
+                    sur_fits[str(block)].append(fit_row(fit_dataset(ds), kappa, point=point_label(r["point"]),
+                                                        inflation=r["inflation"], fold=r["fold"]))
+        if n_run % 12 == 0:
+            print(f"  surrogates: {n_run + 1}/{len(runs)} runs, {time.time() - t0:.0f} s", flush=True)
+
+    # 3. test 2: seed scatter plus a known truth, own covariance; single runs (both signs) and joint fits
+    seed_fits, joint_fits = [], []
+    for point, seeds in points.items():
+        inputs = {}
+        for s in seeds:
+            rd, r_out = s["rd"], s["r_out"]
+            d0 = s["amp_gls"] * float(classical_basis(rd.r_in, r_out))
+            for kappa in (0.0, *KAPPAS):
+                truth = (classical_truth(s["amp_gls"], r_out) if kappa == 0
+                         else screened_truth(kappa, d0, rd.r_in, r_out))
+                t = shell_means(type("R", (), {"r": rd.r, "d_r": truth(rd.r)})(), s["edges"], s["keep"])
+                for sign in (1.0, -1.0):
+                    ds = s["real"].copy()
+                    ds["d_r"] = ("r", t + sign * s["dev"])
+                    seed_fits.append(fit_row(fit_dataset(ds), kappa, point=point_label(point),
+                                             inflation=s["inflation"], fold=s["fold"]))
+                    inputs.setdefault(kappa, []).append((sign, profile_input(ds)[0]))
+        if len(seeds) < 2:
+            continue
+        r_out = float(np.mean([s["r_out"] for s in seeds]))
+        r_in = float(np.mean([s["rd"].r_in for s in seeds]))
+        for kappa, pairs in inputs.items():
+            plus, minus = pairs[0::2], pairs[1::2]
+            for _ in range(args.joint_replicas):
+                pick = rng.integers(2, size=len(plus))
+                chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in enumerate(pick)]
+                joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in), kappa, point=point_label(point),
+                                          inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
+    print(f"  seed-scatter tests done, {time.time() - t0:.0f} s", flush=True)
+
+    out = {
+        "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
+        "seeds_per_point": sorted({len(s) for s in points.values()}),
+        "shell_correlation": {**corr, "lags": list(LAGS), "chosen_block_on_fold0": chosen,
+                              "mismatch": {b: {f"fold{f}": mismatch(b, f) for f in (0, 1)}
+                                           for b in corr["surrogates"]}},
+        "surrogates": {b: report(fs) for b, fs in sur_fits.items()},
+        "surrogates_chosen_block_out_of_fold": report([f for f in sur_fits[chosen] if f["fold"] == 1]),
+        "seed_scatter_single": report(seed_fits),
+        "seed_scatter_joint": report(joint_fits),
+        "notes": ("seed-scatter single fits use each deviation with both signs (2 fits per seed and truth); "
+                  "joint fits draw random signs per seed, so replicas of one point are not independent: "
+                  "the effective sample is about the number of points"),
+        "seconds": time.time() - t0,
+    }
+    for name, rep in [(f"surrogates block {b}", out["surrogates"][b]) for b in out["surrogates"]] + [
+            ("surrogates chosen block, fold 1", out["surrogates_chosen_block_out_of_fold"]),
+            ("seed scatter single", out["seed_scatter_single"]), ("seed scatter joint", out["seed_scatter_joint"])]:
+        cov = {k: round(v["coverage"]["rate"], 3) for k, v in rep["by_kappa_true"].items() if "coverage" in v}
+        fa = rep.get("classical", {}).get("false_anomalous", {})
+        print(f"N={n_atoms} {name}: coverage {cov}, false anomalous {fa.get('count')}/{fa.get('n')}", flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
