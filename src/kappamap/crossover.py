@@ -235,6 +235,12 @@ def _logistic_fit_batch(x: NDArray, y: NDArray, ridge: float, max_iter: int = 50
     u_all = (x - x0) / xs
     penalty_all = ridge / (xs[:, 0] ** 2)
     beta = np.zeros((x.shape[0], 2))
+    if x.shape[0] > 1:
+        # start every row from row 0's optimum (in each row's own units): bootstrap replicas are alike,
+        # so Newton needs a few steps instead of about a dozen; the optimum is unique (the ridge makes
+        # the problem strictly convex), so the start does not change it
+        a0, b0 = _logistic_fit_batch(x[:1], y[:1], ridge, max_iter)
+        beta[:, 0], beta[:, 1] = a0[0] + b0[0] * x0[:, 0], b0[0] * xs[:, 0]
     active = np.arange(x.shape[0])
     for _ in range(max_iter):
         u, yy, penalty, bet = u_all[active], y[active], penalty_all[active], beta[active]

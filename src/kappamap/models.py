@@ -29,10 +29,14 @@ With ``R = r_out`` and ``Delta = R - r``:
 
 * ``kappa2 > 0``: ``b(r) = 3 k R**2 [j1(k r) y1(k R) - y1(k r) j1(k R)]``
 * ``kappa2 < 0``: ``b(r) = (6 q R**2 / pi) w(q R) [k1(q r) i1(q R) - i1(q r) k1(q R)]``
-  with ``w(x) = exp(-x) (1 + x + x**2/2)``, evaluated with the exponentially scaled
-  ``exp(-t) i1(t)`` and ``exp(t) k1(t)`` (closed forms, checked against
-  ``scipy.special.spherical_in/spherical_kn`` in the tests) so nothing
-  overflows for any ``q R``.
+  with ``w(x) = exp(-x) (1 + x + x**2/2)``.
+
+Both cross products are evaluated in closed form with elementary functions
+(``a = k r`` or ``q r``, ``b = k R`` or ``q R``, ``u = b - a``):
+``3 [(1 + a b) sin u - u cos u] / (k**3 r**2)`` and
+``3 (1 + b + b**2/2) [(a + 1)(b - 1) exp(-a) - (a - 1)(b + 1) exp(a - 2b)] / (2 q**3 r**2)``,
+which nothing overflows for any ``q R`` (checked against
+``scipy.special.spherical_jn/yn/in/kn`` in the tests).
 
 The prefactors are constants in ``r`` and are chosen so that ``b`` tends to
 the classical basis ``R**3/r**2 - r`` as ``kappa2 -> 0`` from either side; the
@@ -138,10 +142,13 @@ def classical_from_d0(r: ArrayLike, d0: float, r_in: float, r_out: float) -> NDA
     return d0 * r_in**2 * (r**3 - r_out**3) / (r**2 * (r_in**3 - r_out**3))
 
 
+_SERIES_C0 = [1.0 / math.factorial(2 * k + 1) for k in range(_N_SERIES)]
+_SERIES_C1 = [2.0 * (k + 1) / math.factorial(2 * k + 3) for k in range(_N_SERIES)]
+
+
 def _series_f0_f1(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Power series of F0(z) = sum z^k/(2k+1)! and F1(z) = sum 2(k+1) z^k/(2k+3)!."""
-    c0 = [1.0 / math.factorial(2 * k + 1) for k in range(_N_SERIES)]
-    c1 = [2.0 * (k + 1) / math.factorial(2 * k + 3) for k in range(_N_SERIES)]
+    c0, c1 = _SERIES_C0, _SERIES_C1
     f0 = np.full_like(z, c0[-1])
     f1 = np.full_like(z, c1[-1])
     for k in range(_N_SERIES - 2, -1, -1):
@@ -153,29 +160,6 @@ def _series_f0_f1(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
 def _w(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """exp(-x) (1 + x + x^2/2): scale of the modified branch, 1 - x^3/6 + O(x^4)."""
     return np.exp(-x) * (1.0 + x + 0.5 * x * x)
-
-
-def _scaled_i1(t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """exp(-t) i1(t), i1 = modified spherical Bessel function of the first kind.
-
-    ``i1(t) = (t cosh t - sinh t) / t**2 = sqrt(pi / (2t)) I_{3/2}(t)``; evaluated
-    as ``[(t - 1) + (t + 1) exp(-2t)] / (2 t**2)`` (exponentially scaled, no
-    overflow) for ``t > 1`` and as ``exp(-t) t F1(t**2)`` (power series, no
-    cancellation) for ``t <= 1``.  Equal to ``scipy.special.ive(1.5, t) *
-    sqrt(pi / (2t))`` to rounding (tested), without its cost.
-    """
-    out = np.empty_like(t)
-    big = t > 1.0
-    tb = t[big]
-    out[big] = ((tb - 1.0) + (tb + 1.0) * np.exp(-2.0 * tb)) / (2.0 * tb * tb)
-    ts = t[~big]
-    out[~big] = np.exp(-ts) * ts * _series_f0_f1(ts * ts)[1]
-    return out
-
-
-def _scaled_k1(t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """exp(t) k1(t) in scipy's convention k1(t) = (pi/2) exp(-t) (1/t + 1/t^2)."""
-    return 0.5 * np.pi * (1.0 / t + 1.0 / (t * t))
 
 
 def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.float64]:
@@ -199,40 +183,79 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
     ndarray, broadcast shape of ``r`` and ``kappa2``
         Basis values [lj length]; finite for any finite ``kappa2``.
     """
-    r, k2 = np.broadcast_arrays(np.asarray(r, dtype=float), np.asarray(kappa2, dtype=float))
+    r_in, k2_in = np.asarray(r, dtype=float), np.asarray(kappa2, dtype=float)
+    if r_in.ndim == 2 and k2_in.ndim == 2 and r_in.shape[0] == 1 and k2_in.shape[1] == 1:
+        return _basis_rows(r_in[0], k2_in[:, 0], float(r_out))
+    r, k2 = np.broadcast_arrays(r_in, k2_in)
     R = float(r_out)
     out = np.empty(r.shape, dtype=float)
     delta = R - r
     z = -k2 * delta**2
-    q_abs = np.sqrt(np.abs(k2))
-    scale = np.where(k2 < 0, _w(q_abs * R), 1.0)
-
     ser = np.abs(z) <= Z_SERIES
     if ser.any():
-        f0, f1 = _series_f0_f1(z[ser])
-        rs, ds = r[ser], delta[ser]
-        out[ser] = scale[ser] * 3.0 / rs**2 * (ds**3 * f1 + rs * R * ds * f0)
-
+        out[ser] = _series_branch(r[ser], delta[ser], k2[ser], z[ser], R)
     osc = ~ser & (k2 > 0)
     if osc.any():
-        # 3 k R^2 [j1(k r) y1(k R) - y1(k r) j1(k R)] in closed form: with j1(x) = (sin x - x cos x)/x^2
-        # and y1(x) = -(cos x + x sin x)/x^2 the cross product is
-        # [(1 + k^2 r R) sin(k (R - r)) - k (R - r) cos(k (R - r))] / (k^2 r R)^2
-        # (one sine and one cosine; no cancellation between large products as k r grows)
-        k = q_abs[osc]
-        rr = r[osc]
-        phase = k * delta[osc]
-        out[osc] = 3.0 * ((1.0 + k * k * rr * R) * np.sin(phase) - phase * np.cos(phase)) / (k**3 * rr * rr)
-
+        out[osc] = _oscillatory(r[osc], delta[osc], np.sqrt(k2[osc]), R)
     mod = ~ser & (k2 < 0)
     if mod.any():
-        q = q_abs[mod]
-        a, b = q * r[mod], q * R
-        # (6 q R^2/pi) w(b) [k1(a) i1(b) - i1(a) k1(b)], w(b) = e^{-b} (1 + b + b^2/2)
-        poly = 1.0 + b + 0.5 * b * b
-        term1 = np.exp(-a) * _scaled_k1(a) * _scaled_i1(b)
-        term2 = np.exp(a - 2.0 * b) * _scaled_i1(a) * _scaled_k1(b)
-        out[mod] = 6.0 * q * R**2 / np.pi * poly * (term1 - term2)
+        out[mod] = _modified(r[mod], np.sqrt(-k2[mod]), R)
+    return out
+
+
+def _series_branch(r: NDArray, delta: NDArray, k2: NDArray, z: NDArray, R: float) -> NDArray:
+    """The power series form (|z| <= Z_SERIES); the modified branch is scaled by w(|kappa| R)."""
+    f0, f1 = _series_f0_f1(z)
+    scale = np.where(k2 < 0, _w(np.sqrt(np.abs(k2)) * R), 1.0)
+    return scale * 3.0 / r**2 * (delta**3 * f1 + r * R * delta * f0)
+
+
+def _oscillatory(r: NDArray, delta: NDArray, k: NDArray, R: float) -> NDArray:
+    """3 k R^2 [j1(k r) y1(k R) - y1(k r) j1(k R)] in closed form.
+
+    With j1(x) = (sin x - x cos x)/x^2 and y1(x) = -(cos x + x sin x)/x^2 the
+    cross product is [(1 + k^2 r R) sin(k (R - r)) - k (R - r) cos(k (R - r))] / (k^2 r R)^2:
+    one sine and one cosine, no cancellation between large products as k r grows.
+    """
+    phase = k * delta
+    k2 = k * k
+    return 3.0 * ((1.0 + k2 * r * R) * np.sin(phase) - phase * np.cos(phase)) / (k2 * k * r * r)
+
+
+def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
+    """(6 q R^2/pi) w(b) [k1(a) i1(b) - i1(a) k1(b)] in closed form, a = q r, b = q R.
+
+    With w(b) = e^{-b} (1 + b + b^2/2), i1(x) = (x cosh x - sinh x)/x^2 and
+    k1(x) = (pi/2) e^{-x} (x + 1)/x^2 the e^{-a-b} terms cancel, leaving
+    3 (1 + b + b^2/2) [(a+1)(b-1) e^{-a} - (a-1)(b+1) e^{a-2b}] / (2 q^3 r^2):
+    two exponentials, no overflow since a < b.
+    """
+    a, b = q * r, q * R
+    poly = 1.0 + b + 0.5 * b * b
+    return 1.5 * poly * ((a + 1.0) * (b - 1.0) * np.exp(-a)
+                         - (a - 1.0) * (b + 1.0) * np.exp(a - 2.0 * b)) / (q * q * q * r * r)
+
+
+def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
+    """:func:`screened_basis` of every ``k2`` (rows) at every ``r`` (columns), shape (m, n).
+
+    The same branches as the general path, evaluated row-wise (all radii of a
+    row at once) and patched with the series where ``|z| <= Z_SERIES``:
+    whole-row slices instead of element masks over the table.
+    """
+    out = np.empty((len(k2), len(r)), dtype=float)
+    delta = R - r
+    pos, neg = k2 > 0, k2 < 0
+    with np.errstate(all="ignore"):
+        if pos.any():
+            out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
+        if neg.any():
+            out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
+    z = -k2[:, None] * delta[None, :] ** 2
+    ser = np.abs(z) <= Z_SERIES
+    if ser.any():
+        rows, cols = np.nonzero(ser)
+        out[rows, cols] = _series_branch(r[cols], delta[cols], k2[rows], z[rows, cols], R)
     return out
 
 

@@ -269,12 +269,12 @@ def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool, u
     res.n_params_classical, res.n_params_screened = k, k + 1
     res.dof_classical, res.dof_screened = n - k, n - k - 1
     res.chi2_zero = problem.chi2_zero()
-    chi2_c, amps_c = problem.fit(np.array([0.0]))
-    res.chi2_classical = float(chi2_c[0])
+    k2 = float(signed_kappa2(search.s_best))
+    chi2_both, amps_both = problem.fit(np.array([0.0, k2]))  # classical and screened in one call
+    amps_c, amps = amps_both[:1], amps_both[1:]
+    res.chi2_classical = float(chi2_both[0])
     res.amplitudes_classical = _per_seed(amps_c[0], used, res.n_seeds)
     res.amplitude_classical = float(np.mean(amps_c[0]))
-    k2 = float(signed_kappa2(search.s_best))
-    _, amps = problem.fit(np.array([k2]))
     res.kappa2, res.kappa = k2, abs(search.s_best)
     res.amplitudes = _per_seed(amps[0], used, res.n_seeds)
     res.amplitude = float(np.mean(amps[0]))

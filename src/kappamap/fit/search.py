@@ -12,7 +12,7 @@ The profile chi2 has several local minima once ``kappa r_out > pi``, so it is
 first evaluated on a grid uniform in the signed ``kappa = sign(kappa2)
 sqrt|kappa2|`` with step ``grid_step / r_out`` (default 0.1 rad of phase
 across the system), then refined between the neighbours of the best grid
-point in two vectorised passes (65 and 17 points, one basis call each) and a
+point in two vectorised passes (33 and 17 points, one basis call each) and a
 final parabola.  ``kappa2 = 0`` (the classical
 model) is on the grid, so ``chi2_screened <= chi2_classical``.  The default
 search range is ``|kappa| <= pi / (2 h)`` with ``h`` the median shell spacing
@@ -115,14 +115,26 @@ class Problem:
     shared_amplitude: bool = False
 
     def __post_init__(self) -> None:
-        # all blocks' model radii in one array, so each kappa2 is one basis call
-        parts = [(b.x - b.spread, b.x + b.spread) if np.any(b.spread > 0) else (b.x,) for b in self.blocks]
-        self._quad = np.concatenate([q for p in parts for q in p])
-        self._splits = np.cumsum([sum(len(q) for q in p) for p in parts])[:-1]
+        # All blocks' model radii r - s, r + s in one padded array (n_blocks, 2 n_max), so each set of
+        # kappa2 values is one basis call, and one linear map per block (n_blocks, 2 n_max, n_max) that
+        # averages the two radii of a shell and whitens: a batched matrix product instead of a loop
+        # over the blocks.  Padded entries have zero weight.
+        self._sizes = [len(b.x) for b in self.blocks]
+        n_max = max(self._sizes)
+        nb = len(self.blocks)
+        quad = np.full((nb, 2 * n_max), 0.5 * float(self.r_out))
+        mix = np.zeros((nb, 2 * n_max, n_max))
+        y = np.zeros((nb, n_max))
+        for j, (blk, n) in enumerate(zip(self.blocks, self._sizes)):
+            quad[j, :n], quad[j, n_max:n_max + n] = blk.x - blk.spread, blk.x + blk.spread
+            w = blk.whiten(np.eye(n))  # row i: the whitened unit vector of shell i
+            mix[j, :n, :n] = mix[j, n_max:n_max + n, :n] = 0.5 * w
+            y[j, :n] = blk.y
+        self._quad, self._mix, self._y, self._n_max = quad.ravel(), mix, y, n_max
 
     @property
     def n_data(self) -> int:
-        return int(sum(len(b.x) for b in self.blocks))
+        return int(sum(self._sizes))
 
     @property
     def n_amplitudes(self) -> int:
@@ -131,20 +143,17 @@ class Problem:
     def chi2_zero(self) -> float:
         return float(sum(float(b.y @ b.y) for b in self.blocks))
 
-    def _whitened(self, raw: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        """Per-block whitened shell bases from raw model values at ``self._quad``, shape (m, len(quad))."""
-        out = []
-        for blk, part in zip(self.blocks, np.split(raw, self._splits, axis=1)):
-            n = len(blk.x)
-            shell = 0.5 * (part[:, :n] + part[:, n:]) if part.shape[1] == 2 * n else part
-            out.append(blk.whiten(shell))
-        return out
+    def _whitened_padded(self, kappa2: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Whitened shell bases of every block, padded: shape (n_blocks, m, n_max), for ``kappa2`` (m,)."""
+        with np.errstate(all="ignore"):
+            raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
+        raw = raw.reshape(len(kappa2), len(self.blocks), 2 * self._n_max).transpose(1, 0, 2)
+        return np.matmul(raw, self._mix)
 
     def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """Whitened shell bases of every block, each of shape (m, n_block), for ``kappa2`` of shape (m,)."""
-        with np.errstate(all="ignore"):
-            raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
-        return self._whitened(raw)
+        padded = self._whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))
+        return [padded[j, :, :n] for j, n in enumerate(self._sizes)]
 
     def fit(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Profile chi2 and best amplitudes at each ``kappa2`` (direct basis evaluation).
@@ -155,19 +164,19 @@ class Problem:
             chi2 of shape (m,) (inf where not finite) and amplitudes of shape
             (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
         """
-        return self._profile(self.bases(np.atleast_1d(np.asarray(kappa2, dtype=float))))
+        B = self._whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))  # (n_blocks, m, n_max)
+        sby = np.einsum("bmn,bn->mb", B, self._y)
+        sbb = np.einsum("bmn,bmn->mb", B, B)
+        return self._profile(sby, sbb)
 
     def fit_grid(self, s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
         """Profile chi2 on the global grid (:func:`_grid`), direct basis evaluation in one call."""
         return self.fit(signed_kappa2(_grid(s_lo, s_hi, n_grid)))[0]
 
-    def _profile(self, bases: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        m = bases[0].shape[0]
-        sby = np.empty((m, len(self.blocks)))
-        sbb = np.empty_like(sby)
-        for j, (blk, B) in enumerate(zip(self.blocks, bases)):
-            sby[:, j] = B @ blk.y
-            sbb[:, j] = np.einsum("ij,ij->i", B, B)
+    def _profile(self, sby: NDArray[np.float64], sbb: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """chi2 and amplitudes from the per-block products b.y and b.b, shape (m, n_blocks)."""
+        m = sby.shape[0]
         chi2 = np.full(m, self.chi2_zero())
         with np.errstate(all="ignore"):
             if self.shared_amplitude:
@@ -230,7 +239,8 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
     n_grid = max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1)
     grid = _grid(s_lo, s_hi, n_grid)
     chi2_grid = problem.fit_grid(s_lo, s_hi, n_grid)
-    chi2_c = problem.chi2_at(0.0)
+    zero = np.flatnonzero(grid == 0.0)
+    chi2_c = float(chi2_grid[zero[0]]) if len(zero) else problem.chi2_at(0.0)
     i = int(np.argmin(chi2_grid))
     s_best, chi2_best = float(grid[i]), float(chi2_grid[i])
     a_lo, a_hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
@@ -246,8 +256,8 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
 
 
 #: points of the refinement's first pass over the bracket of the best grid point (one basis call),
-#: and of its second pass over the bracket of the best of those (bracket / 32 / 16 in all).
-ZOOM_POINTS_COARSE = 65
+#: and of its second pass over the bracket of the best of those (final spacing bracket / 256).
+ZOOM_POINTS_COARSE = 33
 ZOOM_POINTS_FINE = 17
 #: points per end and pass of an interval end's bisection; both ends share one basis call per pass.
 CROSSING_POINTS = 17
@@ -274,7 +284,7 @@ def _zoom_minimum(problem: Problem, a: float, b: float) -> tuple[float, float]:
 
     The first pass evaluates :data:`ZOOM_POINTS_COARSE` points on [a, b], the
     second :data:`ZOOM_POINTS_FINE` points between the neighbours of the best
-    one (so the final spacing is (b - a) / 512, about 4e-5 / r_out); a parabola
+    one (so the final spacing is (b - a) / 256, about 4e-4 / r_out); a parabola
     through the best three points gives the final estimate, kept only if it is
     better.  Three basis calls in all.
     """
