@@ -16,9 +16,12 @@ the GLS fit.  Measured:
 * the detection power (fraction "anomalous") against kappa, and its
   dependence on the delta_bic threshold, from which a threshold is proposed.
 
-Run (writes validation/results/calibration.json):
+Runs are found anywhere under RUNS_DIR (a ``run.json`` record beside its final
+dump) and grouped by their records' coordinates, never by path names; every
+system size N gets its own results file.  Run (writes
+validation/results/calibration_n<N>.json):
 
-    .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3]
+    .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3] [--radial-block 3|none]
 """
 
 from __future__ import annotations
@@ -38,10 +41,10 @@ from kappamap.fit import fit_dataset
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
 from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
-from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import git_commit, write_results  # noqa: E402
+from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 KAPPAS = (0.3, 0.5, 0.8)
@@ -75,7 +78,10 @@ def binomial(k: int, n: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
-    ap.add_argument("--out", type=Path, default=HERE / "results" / "calibration.json")
+    ap.add_argument("--out", default=str(HERE / "results" / "calibration_n{n_atoms}.json"),
+                    help="output path; {n_atoms} is replaced by N (one file per N)")
+    ap.add_argument("--radial-block", default=str(DEFAULT_RADIAL_BLOCK),
+                    help="shells per block of independent sign flips (none: one sign per sector for all shells)")
     ap.add_argument("--per-run", type=int, default=3, help="fitted surrogates per run and truth")
     ap.add_argument("--check-per-run", type=int, default=12,
                     help="surrogates per run for the shell-mean variance check (no fit)")
@@ -84,21 +90,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
-    run_dirs = sorted(p.parent for p in args.runs.glob(
-        "protocol~*/n_atoms~*/k_n~*/phi~*/drag_ratio~*/seed~*/inflation~*/run.json")
-        if (p.parent / "state.dump").exists())
+    block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
+    run_dirs = find_runs(args.runs)
     if args.max_runs:
         run_dirs = run_dirs[:: max(1, len(run_dirs) // args.max_runs)][: args.max_runs]
     wx = DEFAULT_WALL_EXCLUSION
-    fits: list[dict] = []
-    check: dict = collections.defaultdict(lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": [],
-                                                   "model_var": []})
+    fits_by_n: dict = collections.defaultdict(list)
+    check_by_n: dict = collections.defaultdict(lambda: collections.defaultdict(
+        lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": [], "model_var": []}))
     for n_run, run_dir in enumerate(run_dirs):
         record, rd = load_run(run_dir)
         r_out = float(record["derived"]["r_out"])
-        p = record["parameters"]
-        point = (int(p["n_atoms"]), float(p["k_n"]), round(float(p["phi"]), 4),
-                 float(record["inflation"]["inflation_percent"]))
+        point = point_of(record)
+        n_atoms = int(record["parameters"]["n_atoms"])
+        fits, check = fits_by_n[n_atoms], check_by_n[n_atoms]
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
         keep = rd.r <= r_out - wx
         residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
@@ -110,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         truth0 = classical_truth(amp, r_out)
         for key, factor in (("sur_var", SPECTRAL_CORRECTION), ("sur_var_plain", None)):
             m = np.array([shell_means(surrogate(rd, residual, truth0, edges, r_out, rng,
-                                                shell_mean_factor=factor), edges, keep)
+                                                shell_mean_factor=factor, radial_block=block), edges, keep)
                           for _ in range(args.check_per_run)])
             check[point][key].append(np.var(m, axis=0, ddof=1))
         d0 = amp * float(classical_basis(rd.r_in, r_out))
@@ -118,10 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             (f"kappa={k:g}", k, screened_truth(k, d0, rd.r_in, r_out)) for k in KAPPAS]
         for name, kappa, truth in truths:
             for _ in range(args.per_run):
-                sur = surrogate(rd, residual, truth, edges, r_out, rng)
+                sur = surrogate(rd, residual, truth, edges, r_out, rng, radial_block=block)
                 ds = profile_from_radial(sur, r_out, slab_half_width=None, wall_exclusion=wx)
                 fr = fit_dataset(ds)
-                fits.append({"point": point, "run": str(run_dir.relative_to(args.runs)), "truth": name,
+                fits.append({"point": point_label(point), "run": str(run_dir.relative_to(args.runs)), "truth": name,
                              "kappa_true": kappa, "response": fr.response, "delta_bic": fr.delta_bic,
                              "kappa": fr.kappa, "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo,
                              "kappa_hi": fr.kappa_hi, "kappa_at_bound": bool(fr.kappa_at_bound),
@@ -129,7 +134,13 @@ def main(argv: list[str] | None = None) -> int:
                              "p_classical": fr.p_classical})
         if n_run % 10 == 0:
             print(f"{n_run + 1}/{len(run_dirs)} runs, {time.time() - t0:.0f} s", flush=True)
+    for n_atoms in sorted(fits_by_n):
+        summarise(args, n_atoms, fits_by_n[n_atoms], check_by_n[n_atoms], block, wx, t0)
+    return 0
 
+
+def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: float, t0: float) -> None:
+    """Rates, threshold scan and the surrogate check of one system size; writes its results file."""
     # 1. surrogate shell-mean variance vs seed variance, both over the error model's variance:
     #    seed: sum_p S_pk / v_pk / sum_p (n_p - 1); surrogate: mean over runs of var_sur / v
     n_sh = min(len(v) for c in check.values() for v in c["seed_means"])
@@ -199,9 +210,12 @@ def main(argv: list[str] | None = None) -> int:
         "error_model": ERROR_MODEL,
         "variance_correction": DEFAULT_CORRECTION,
         "surrogate_shell_mean_scaling": "none (plain sign flips); the scaled variant is only checked",
+        "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
         "wall_exclusion": wx,
-        "runs": len(run_dirs),
-        "points": sorted({f"N={p[0]},k_n={p[1]:g},phi={p[2]:g},inflation={p[3]:g}" for p in check}),
+        "n_atoms": n_atoms,
+        "runs": sum(len(c["seed_means"]) for c in check.values()),
+        "points": sorted(point_label(p) for p in check),
+        "seeds_per_point": sorted({len(c["seed_means"]) for c in check.values()}),
         "surrogates_per_run_and_truth": args.per_run,
         "sectors": "12 icosahedral cones, randomly rotated per surrogate; l = 1, 2 removed per shell",
         "surrogate_vs_seed_variance": surrogate_check,
@@ -213,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     }
 
 
-    write_results(args.out, out)
+    write_results(Path(args.out.format(n_atoms=n_atoms)), out)
     print("surrogate / seed shell-mean variance (scaled):", np.round(surrogate_check["surrogate_over_seed"], 2))
     print("surrogate / seed shell-mean variance (plain flips):",
           np.round(surrogate_check["surrogate_plain_flips_over_seed"], 2))
@@ -223,8 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in scan:
         print(f"delta_bic > {r['delta_bic_threshold']:>4g}: false anomalous {r['false_anomalous']['rate']:.3f}  "
               + "  ".join(f"power {k:g}: {r[f'power_kappa={k:g}']['rate']:.2f}" for k in KAPPAS))
-    print("proposed delta_bic threshold:", proposed, f"({time.time() - t0:.0f} s)")
-    return 0
+    print(f"N={n_atoms}: proposed delta_bic threshold:", proposed, f"({time.time() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -10,9 +10,11 @@ screened with kappa = 0.3, 0.5, 0.8 per lj length and each seed's own d0 -- and 
 surrogates of all seeds are fitted jointly.  Measured: the false-"anomalous" rate
 of the joint fit on classical truth, its kappa-interval coverage and its power.
 
-Run (writes validation/results/calibration_joint.json):
+Runs are found anywhere under RUNS_DIR and grouped by their records'
+coordinates (never by path names); every system size N gets its own results
+file.  Run (writes validation/results/calibration_joint_n<N>.json):
 
-    .venv/bin/python validation/calibrate_joint.py --runs RUNS_DIR [--replicas 8]
+    .venv/bin/python validation/calibrate_joint.py --runs RUNS_DIR [--replicas 8] [--radial-block 3|none]
 """
 
 from __future__ import annotations
@@ -30,11 +32,11 @@ from kappamap.fit import fit_joint, profile_input
 from kappamap.fit.classify import DELTA_BIC_ANOMALOUS
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import KAPPAS, THRESHOLDS, binomial, load_run  # noqa: E402
-from common import git_commit, write_results  # noqa: E402
+from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -42,24 +44,32 @@ HERE = Path(__file__).resolve().parent
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
-    ap.add_argument("--out", type=Path, default=HERE / "results" / "calibration_joint.json")
+    ap.add_argument("--out", default=str(HERE / "results" / "calibration_joint_n{n_atoms}.json"),
+                    help="output path; {n_atoms} is replaced by N (one file per N)")
+    ap.add_argument("--radial-block", default=str(DEFAULT_RADIAL_BLOCK),
+                    help="shells per block of independent sign flips (none: one sign per sector for all shells)")
     ap.add_argument("--replicas", type=int, default=8, help="joint surrogate ensembles per point and truth")
     ap.add_argument("--seed", type=int, default=20261216)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
-    points: dict = collections.defaultdict(list)
-    for p in sorted(args.runs.glob("protocol~*/n_atoms~*/k_n~*/phi~*/drag_ratio~*/seed~*/inflation~*/run.json")):
-        if (p.parent / "state.dump").exists():
-            record, rd = load_run(p.parent)
-            q = record["parameters"]
-            key = (int(q["n_atoms"]), float(q["k_n"]), round(float(q["phi"]), 4),
-                   float(record["inflation"]["inflation_percent"]))
-            r_out = float(record["derived"]["r_out"])
-            edges = np.arange(math.ceil(r_out) + 1, dtype=float)
-            residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
-            points[key].append((rd, residual, amp, r_out, edges))
-    print(f"{sum(map(len, points.values()))} runs in {len(points)} points loaded, {time.time() - t0:.0f} s", flush=True)
+    block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
+    by_n: dict = collections.defaultdict(lambda: collections.defaultdict(list))
+    for run_dir in find_runs(args.runs):
+        record, rd = load_run(run_dir)
+        r_out = float(record["derived"]["r_out"])
+        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
+        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        by_n[int(record["parameters"]["n_atoms"])][point_of(record)].append((rd, residual, amp, r_out, edges))
+    for n_atoms, points in sorted(by_n.items()):
+        print(f"N={n_atoms}: {sum(map(len, points.values()))} runs in {len(points)} points loaded, "
+              f"{time.time() - t0:.0f} s", flush=True)
+        calibrate_size(args, n_atoms, points, block, rng, t0)
+    return 0
+
+
+def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Generator, t0: float) -> None:
+    """Joint-fit calibration of one system size; writes its results file."""
     fits = []
     for n_point, (key, seeds) in enumerate(sorted(points.items())):
         r_out = float(np.mean([s[3] for s in seeds]))
@@ -70,11 +80,11 @@ def main(argv: list[str] | None = None) -> int:
                 for rd, residual, amp, ro, edges in seeds:
                     d0 = amp * float(classical_basis(rd.r_in, ro))
                     truth = classical_truth(amp, ro) if kappa == 0 else screened_truth(kappa, d0, rd.r_in, ro)
-                    sur = surrogate(rd, residual, truth, edges, ro, rng)
+                    sur = surrogate(rd, residual, truth, edges, ro, rng, radial_block=block)
                     ds = profile_from_radial(sur, ro, slab_half_width=None, wall_exclusion=DEFAULT_WALL_EXCLUSION)
                     inputs.append(profile_input(ds)[0])
                 fr = fit_joint(inputs, r_out, r_in)
-                fits.append({"point": key, "truth": truth_name, "kappa_true": kappa, "response": fr.response,
+                fits.append({"point": point_label(key), "truth": truth_name, "kappa_true": kappa, "response": fr.response,
                              "delta_bic": fr.delta_bic, "kappa": fr.kappa, "kappa2": fr.kappa2,
                              "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
                              "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr,
@@ -104,17 +114,18 @@ def main(argv: list[str] | None = None) -> int:
                                                len(by_truth[f"kappa={k:g}"])) for k in KAPPAS}}
             for t in THRESHOLDS]
     out = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
-           "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "points": len(points),
+           "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "n_atoms": n_atoms, "points": len(points),
+           "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
            "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}
-    write_results(args.out, out)
+    write_results(Path(args.out.format(n_atoms=n_atoms)), out)
     for name, e in rates.items():
         print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),
               ("coverage %.3f +- %.3f" % (e["coverage"]["rate"], e["coverage"]["err"])) if "coverage" in e else "")
     for r in scan:
         print(f"delta_bic > {r['delta_bic_threshold']:>4g}: false anomalous {r['false_anomalous']['rate']:.3f}  "
               + "  ".join(f"power {k:g}: {r[f'power_kappa={k:g}']['rate']:.2f}" for k in KAPPAS))
-    return 0
+
 
 
 if __name__ == "__main__":
