@@ -49,6 +49,8 @@ from common import find_runs, git_commit, packing_folds, point_label, point_of, 
 
 HERE = Path(__file__).resolve().parent
 LAGS = (1, 2, 3)
+#: options of every fit (set from the command line)
+FIT_OPTIONS: dict = {}
 
 
 def parse_block(text: str) -> int | None:
@@ -145,7 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--blocks", default="none,1,2,3", help="sign-flip blocks in shells (none: whole radius)")
     ap.add_argument("--joint-replicas", type=int, default=16, help="joint seed-scatter fits per point and truth")
     ap.add_argument("--seed", type=int, default=20261217)
+    ap.add_argument("--dilation-nuisance", choices=("0", "1", "default"), default="default",
+                    help="fit with (1) or without (0) a free dilation c r per seed (default: the fit's default)")
     args = ap.parse_args(argv)
+    global FIT_OPTIONS
+    FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
     blocks = [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -157,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
         keep = rd.r <= r_out - wx
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
-        fr = fit_dataset(real)
+        fr = fit_dataset(real, **FIT_OPTIONS)
         residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
         bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
         runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
@@ -224,7 +230,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 for _ in range(args.per_run):
                     sur = surrogate(r["rd"], r["residual"], truth, r["edges"], r["r_out"], rng, radial_block=block)
                     ds = profile_from_radial(sur, r["r_out"], slab_half_width=None, wall_exclusion=DEFAULT_WALL_EXCLUSION)
-                    sur_fits[str(block)].append(fit_row(fit_dataset(ds), kappa, point=point_label(r["point"]),
+                    sur_fits[str(block)].append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, point=point_label(r["point"]),
                                                         inflation=r["inflation"], fold=r["fold"]))
         if n_run % 12 == 0:
             print(f"  surrogates: {n_run + 1}/{len(runs)} runs, {time.time() - t0:.0f} s", flush=True)
@@ -243,7 +249,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 for sign in (1.0, -1.0):
                     ds = s["real"].copy()
                     ds["d_r"] = ("r", t + sign * s["dev"])
-                    seed_fits.append(fit_row(fit_dataset(ds), kappa, point=point_label(point),
+                    seed_fits.append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, point=point_label(point),
                                              inflation=s["inflation"], fold=s["fold"]))
                     inputs.setdefault(kappa, []).append((sign, profile_input(ds)[0]))
         if len(seeds) < 2:
@@ -255,13 +261,13 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
             for _ in range(args.joint_replicas):
                 pick = rng.integers(2, size=len(plus))
                 chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in enumerate(pick)]
-                joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in), kappa, point=point_label(point),
+                joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa, point=point_label(point),
                                           inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
     print(f"  seed-scatter tests done, {time.time() - t0:.0f} s", flush=True)
 
     out = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
-        "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
+        "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
         "shell_correlation": {**corr, "lags": list(LAGS), "chosen_block_on_fold0": chosen,
                               "mismatch": {b: {f"fold{f}": mismatch(b, f) for f in (0, 1)}

@@ -135,7 +135,7 @@ def fit_profile(
 
 
 def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max: float,
-            min_count: int, eigen_floor: float
+            min_count: int, eigen_floor: float, dilation_nuisance: bool = False
             ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
     """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons."""
     blocks, used, kinds, notes, dropped = [], [], [], [], []
@@ -146,7 +146,10 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
             dropped.append(f"seed {i}: {why}" if len(profiles) > 1 else why)
             continue
         whiten, kind, note = make_whitener(shells.sem, shells.cov, eigen_floor)
-        blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten))
+        # a homogeneous dilation c r has the shell mean c r_mean exactly (r = the mean particle radius)
+        nuisance = whiten(shells.r)[:, None] if dilation_nuisance else None
+        blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten,
+                            nuisance=nuisance))
         used.append(i)
         kinds.append(kind)
         if note:
@@ -167,6 +170,7 @@ def fit_joint(
     grid_step: float = DEFAULT_GRID_STEP,
     inflate_errors: bool = True,
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
+    dilation_nuisance: bool = False,
     rule: DecisionRule | None = None,
     **rule_fields: float,
 ) -> FitResult:
@@ -194,6 +198,11 @@ def fit_joint(
         Scale errors by ``sqrt(chi2_red_screened)`` when it exceeds 1.
     cov_eigen_floor : float
         Covariance regularisation (see :mod:`kappamap.fit.covariance`).
+    dilation_nuisance : bool
+        Add a free homogeneous dilation ``c r`` per seed to both models and
+        profile it out (a free displacement of the excluded wall layer; see
+        docs/fit.md).  Both models get one parameter more per seed, so the
+        evidence's parameter difference is unchanged.
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
 
@@ -211,6 +220,7 @@ def fit_joint(
     decision = _rule_of(rule, rule_fields)
     res = FitResult(r_in=float(r_in), r_out=float(r_out), min_count=int(min_count),
                     inflate_errors=bool(inflate_errors), n_seeds=len(profiles),
+                    dilation_nuisance=bool(dilation_nuisance),
                     amplitude_model="shared" if shared_amplitude else "per-seed",
                     decision_rule=decision.as_dict())
     if kappa2_bounds is not None and not float(kappa2_bounds[0]) <= float(kappa2_bounds[1]):
@@ -224,7 +234,7 @@ def fit_joint(
     r_lo = r_min if r_min is not None else (float(r_in) if math.isfinite(r_in) else 0.0)
     r_hi = r_max if r_max is not None else float(r_out)
     blocks, used, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
-                                            cov_eigen_floor)
+                                                  cov_eigen_floor, dilation_nuisance)
     res.covariance = ("full" if kinds and all(k == "full" for k in kinds)
                       else "mixed" if "full" in kinds else "diagonal")
     res.cov_regularisation = "; ".join(notes)
@@ -265,7 +275,7 @@ def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool, u
     NaN for seeds left out; ``amplitude`` and ``amplitude_classical`` are
     their means over the fitted seeds.
     """
-    n, k = problem.n_data, problem.n_amplitudes
+    n, k = problem.n_data, problem.n_amplitudes + problem.n_nuisance
     res.n_params_classical, res.n_params_screened = k, k + 1
     res.dof_classical, res.dof_screened = n - k, n - k - 1
     res.chi2_zero = problem.chi2_zero()

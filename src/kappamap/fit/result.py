@@ -95,6 +95,8 @@ class FitResult:
     kappa2_search_max: float = _NAN
     min_count: int = DEFAULT_MIN_COUNT
     inflate_errors: bool = True
+    #: whether a free homogeneous dilation c r per seed was profiled out of both models
+    dilation_nuisance: bool = False
     decision_rule: dict[str, float] = field(default_factory=dict)
     r_used: list[float] = field(default_factory=list, repr=False)
 

@@ -88,13 +88,16 @@ class Block:
     """One profile's usable shells, whitened.
 
     ``x`` [lj length] shape (n,); ``spread`` [lj length] shape (n,); ``y`` the
-    whitened shell means (dimensionless) shape (n,); ``whiten`` the whitener.
+    whitened shell means (dimensionless) shape (n,); ``whiten`` the whitener;
+    ``nuisance`` None or the whitened shell values of extra linear terms that
+    both models share (shape (n, k)), profiled out like the amplitude.
     """
 
     x: NDArray[np.float64]
     spread: NDArray[np.float64]
     y: NDArray[np.float64]
     whiten: Whitener
+    nuisance: NDArray[np.float64] | None = None
 
     def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
         """Whitened shell basis (see :func:`shell_basis`), shape (m, n) for ``kappa2`` of shape (m,)."""
@@ -130,6 +133,19 @@ class Problem:
             w = blk.whiten(np.eye(n))  # row i: the whitened unit vector of shell i
             mix[j, :n, :n] = mix[j, n_max:n_max + n, :n] = 0.5 * w
             y[j, :n] = blk.y
+        # nuisance terms: orthonormal whitened directions U per block; data and bases are used with
+        # their U components removed (the nuisance coefficients profiled out exactly)
+        k_max = max((0 if b.nuisance is None else np.atleast_2d(b.nuisance.T).shape[0]) for b in self.blocks)
+        self._u = np.zeros((nb, n_max, k_max))
+        self._n_nuisance = 0
+        for j, (blk, n) in enumerate(zip(self.blocks, self._sizes)):
+            if blk.nuisance is None:
+                continue
+            q, r = np.linalg.qr(np.asarray(blk.nuisance, dtype=float).reshape(n, -1))
+            keep = np.abs(np.diag(r)) > 1e-12 * max(1.0, float(np.abs(r).max()))
+            self._u[j, :n, :int(keep.sum())] = q[:, keep]
+            self._n_nuisance += int(keep.sum())
+            y[j] -= self._u[j] @ (self._u[j].T @ y[j])
         self._quad, self._mix, self._y, self._n_max = quad.ravel(), mix, y, n_max
 
     @property
@@ -140,15 +156,24 @@ class Problem:
     def n_amplitudes(self) -> int:
         return 1 if self.shared_amplitude else len(self.blocks)
 
+    @property
+    def n_nuisance(self) -> int:
+        """Linear nuisance coefficients shared by both models (0 without nuisance terms)."""
+        return self._n_nuisance
+
     def chi2_zero(self) -> float:
-        return float(sum(float(b.y @ b.y) for b in self.blocks))
+        """chi2 of the zero model (after the nuisance terms)."""
+        return float(np.sum(self._y * self._y))
 
     def _whitened_padded(self, kappa2: NDArray[np.float64]) -> NDArray[np.float64]:
         """Whitened shell bases of every block, padded: shape (n_blocks, m, n_max), for ``kappa2`` (m,)."""
         with np.errstate(all="ignore"):
             raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
         raw = raw.reshape(len(kappa2), len(self.blocks), 2 * self._n_max).transpose(1, 0, 2)
-        return np.matmul(raw, self._mix)
+        out = np.matmul(raw, self._mix)
+        if self._n_nuisance:
+            out -= np.matmul(np.matmul(out, self._u), self._u.transpose(0, 2, 1))
+        return out
 
     def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """Whitened shell bases of every block, each of shape (m, n_block), for ``kappa2`` of shape (m,)."""
