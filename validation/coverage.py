@@ -221,6 +221,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
 
     # 2. test 1: surrogates, single-run fits
     sur_fits: dict = {str(b): [] for b in blocks}
+    stated_ratio: list = []
     for n_run, r in enumerate(runs):
         d0 = r["amp"] * float(classical_basis(r["rd"].r_in, r["r_out"]))
         truths = [(0.0, classical_truth(r["amp"], r["r_out"]))] + [
@@ -230,8 +231,17 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 for _ in range(args.per_run):
                     sur = surrogate(r["rd"], r["residual"], truth, r["edges"], r["r_out"], rng, radial_block=block)
                     ds = profile_from_radial(sur, r["r_out"], slab_half_width=None, wall_exclusion=DEFAULT_WALL_EXCLUSION)
-                    sur_fits[str(block)].append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, point=point_label(r["point"]),
-                                                        inflation=r["inflation"], fold=r["fold"]))
+                    tags = dict(point=point_label(r["point"]), inflation=r["inflation"], fold=r["fold"])
+                    sur_fits[str(block)].append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, **tags))
+                    # the same surrogate with the error model of the real run whose noise it carries: its own
+                    # estimate comes from the cleaned residual (l = 1, 2 removed), whose smaller per-particle
+                    # scatter the error model's correction was not calibrated on
+                    if block == blocks[0] and kappa == 0:
+                        stated_ratio.append(ds["d_r_sem"].to_numpy() ** 2 / r["real"]["d_r_sem"].to_numpy() ** 2)
+                    ds_real = ds.copy()
+                    ds_real["d_r_cov"], ds_real["d_r_sem"] = r["real"]["d_r_cov"], r["real"]["d_r_sem"]
+                    sur_fits.setdefault(f"{block}, real-run errors", []).append(
+                        fit_row(fit_dataset(ds_real, **FIT_OPTIONS), kappa, **tags))
         if n_run % 12 == 0:
             print(f"  surrogates: {n_run + 1}/{len(runs)} runs, {time.time() - t0:.0f} s", flush=True)
 
@@ -272,6 +282,9 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "shell_correlation": {**corr, "lags": list(LAGS), "chosen_block_on_fold0": chosen,
                               "mismatch": {b: {f"fold{f}": mismatch(b, f) for f in (0, 1)}
                                            for b in corr["surrogates"]}},
+        "surrogate_stated_variance_over_real_run": {
+            "per_shell_median": np.nanmedian(np.array(stated_ratio), axis=0).tolist() if stated_ratio else [],
+            "note": "the surrogate's own d_r_sem**2 over that of the real run it was made from (shells from r = 0)"},
         "surrogates": {b: report(fs) for b, fs in sur_fits.items()},
         "surrogates_chosen_block_out_of_fold": report([f for f in sur_fits[chosen] if f["fold"] == 1]),
         "seed_scatter_single": report(seed_fits),

@@ -1,0 +1,85 @@
+"""Coverage of the kappa interval against the seed scatter of real runs (a fast version of
+validation/coverage.py's second test).
+
+Noise: each of 8 real seeds' shell-mean deviation from the seeds' mean (after each seed's own
+classical fit), times sqrt(8/7), used with both signs; truth: a screened profile with the seed's
+own d0; errors: that run's own covariance d_r_cov (tests/data, N = 4000, k_n = 2000, phi = 0.65,
++30 %).  The test fails if the coverage or the false-"anomalous" rate drifts out of a band wide
+enough for 48 (pairwise dependent) draws.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kappamap.fit import fit_profile, profile_input
+from kappamap.fit.search import shell_basis
+from kappamap.models import d0_from_amplitude
+
+DATA = Path(__file__).parent / "data" / "seed_profiles_n4000.json"
+
+
+@pytest.fixture(scope="module")
+def seeds():
+    runs = json.loads(DATA.read_text())["runs"]
+    out = []
+    for run in runs:
+        p, _ = profile_input(run["profile"])
+        out.append((p, float(run["profile"]["r_out"]), float(run["profile"]["r_in"])))
+    return out
+
+
+def _deviations(seeds):
+    e = []
+    for p, r_out, r_in in seeds:
+        fit = fit_profile(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_in, cov=p.cov, r_spread=p.r_spread)
+        e.append(np.asarray(p.d_r) - fit.amplitude_classical * shell_basis(np.asarray(p.r), np.asarray(p.r_spread),
+                                                                           0.0, r_out))
+    e = np.array(e)
+    n = len(e)
+    with warnings.catch_warnings():  # shells empty in every seed stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return (e - np.nanmean(e, axis=0)) * math.sqrt(n / (n - 1)), e
+
+
+def test_interval_covers_injected_kappa_on_seed_scatter(seeds):
+    dev, _ = _deviations(seeds)
+    covered = fitted = false_anomalous = 0
+    for (p, r_out, r_in), d in zip(seeds, dev):
+        base = fit_profile(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_in, cov=p.cov, r_spread=p.r_spread)
+        d0 = base.amplitude_classical * d0_from_amplitude(1.0, 0.0, r_in, r_out)
+        for kappa in (0.0, 0.3, 0.5, 0.8):
+            amp = d0 / d0_from_amplitude(1.0, kappa * kappa, r_in, r_out)
+            truth = amp * shell_basis(np.asarray(p.r), np.asarray(p.r_spread), kappa * kappa, r_out)
+            for sign in (1.0, -1.0):
+                fr = fit_profile(p.r, truth + sign * d, p.d_r_sem, p.count, r_out, r_in, cov=p.cov,
+                                 r_spread=p.r_spread)
+                if kappa == 0:
+                    false_anomalous += fr.response == "anomalous"
+                elif math.isfinite(fr.kappa_lo) and math.isfinite(fr.kappa_hi):
+                    fitted += 1
+                    covered += fr.kappa_lo <= kappa <= fr.kappa_hi
+    # 48 draws in 24 sign pairs: a coverage of 0.68 lands in 0.45-0.92 with about 99 % probability;
+    # errors off by a factor 2 in sigma would give about 0.38 or 0.95
+    assert fitted >= 44
+    assert 0.45 <= covered / fitted <= 0.92, f"coverage {covered}/{fitted}"
+    assert false_anomalous <= 2, f"{false_anomalous} of 16 classical injections called anomalous"
+
+
+def test_seed_deviations_have_the_stated_scatter(seeds):
+    """The error model's stated variance against the seed scatter of these 8 packings, pooled over the
+    fitted shells: the ratio is 1 for right errors (sampling sd about 0.15 for ~ 8 x 8 dof)."""
+    dev, _ = _deviations(seeds)
+    ratios = []
+    for (p, r_out, r_in), d in zip(seeds, dev):
+        sem = np.asarray(p.d_r_sem)
+        r = np.asarray(p.r)
+        ok = np.isfinite(d) & np.isfinite(sem) & (sem > 0) & (r >= r_in) & (np.asarray(p.count) >= 10)
+        ratios.append(np.mean((d[ok] / sem[ok]) ** 2))
+    assert 0.5 <= float(np.mean(ratios)) <= 2.0, ratios
