@@ -275,8 +275,26 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                                           inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
     print(f"  seed-scatter tests done, {time.time() - t0:.0f} s", flush=True)
 
+    # share of the whitened seed scatter along a homogeneous dilation d ~ c r (shell mean c r_mean), per point
+    dilation_share = {}
+    for point, seeds in points.items():
+        along = total = 0.0
+        for sd in seeds:
+            ok = np.isfinite(sd["dev"]) & np.isfinite(sd["stated_sd"]) & (sd["real"]["count"].to_numpy() >= 10) & (
+                sd["real"]["r_mean"].to_numpy() >= sd["rd"].r_in)
+            if ok.sum() < 3:
+                continue
+            cov = sd["real"]["d_r_cov"].to_numpy()[np.ix_(ok, ok)]
+            chol = np.linalg.cholesky(cov + 1e-12 * np.diag(np.diag(cov)))
+            z = np.linalg.solve(chol, sd["dev"][ok])
+            v = np.linalg.solve(chol, sd["real"]["r_mean"].to_numpy()[ok])
+            along += float((z @ v) ** 2 / (v @ v))
+            total += float(z @ z)
+        dilation_share[point_label(point)] = along / total if total > 0 else math.nan
+
     out = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "seed_scatter_share_along_dilation": dilation_share,
         "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
         "shell_correlation": {**corr, "lags": list(LAGS), "chosen_block_on_fold0": chosen,
