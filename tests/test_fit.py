@@ -289,3 +289,23 @@ def test_decision_thresholds_are_fit_options():
     assert ruled.response == "undetermined" and "signal" in ruled.reason
     with pytest.raises(TypeError, match="unknown fit options"):
         fit(y, sem, delta_bic_anomaluos=3.0)
+
+
+def test_dilation_nuisance_absorbs_a_homogeneous_dilation():
+    """Noise-free A b_classical + c r: with the free dilation the classical fit is exact (chi2 = 0, amplitude A,
+    kappa2 = 0); without it the dilation is misread; a screened truth plus c r gives back its kappa."""
+    from kappamap.fit.search import shell_basis
+
+    R = 11.3
+    r = np.arange(1.5, 10.0, 1.0)
+    s = np.full(len(r), 0.28)
+    sem = np.full(len(r), 1e-4)
+    y = 0.002 * shell_basis(r, s, 0.0, R) + 3e-4 * r
+    free = fit_profile(r, y, sem, None, R, 0.65, r_spread=s, dilation_nuisance=True)
+    fixed = fit_profile(r, y, sem, None, R, 0.65, r_spread=s)
+    assert free.chi2_classical < 1e-12 and free.amplitude_classical == pytest.approx(0.002, rel=1e-9)
+    assert abs(free.kappa2) < 1e-6 and free.dof_classical == len(r) - 2 and free.dilation_nuisance
+    assert fixed.chi2_classical > 100
+    screened = 0.002 * shell_basis(r, s, 0.25, R) + 3e-4 * r
+    fit = fit_profile(r, screened, sem, None, R, 0.65, r_spread=s, dilation_nuisance=True)
+    assert fit.kappa == pytest.approx(0.5, abs=1e-6) and fit.kappa_lo < 0.5 < fit.kappa_hi
