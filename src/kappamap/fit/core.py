@@ -171,6 +171,7 @@ def fit_joint(
     inflate_errors: bool = True,
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
     dilation_nuisance: bool = False,
+    leave_one_seed_out: bool = True,
     rule: DecisionRule | None = None,
     **rule_fields: float,
 ) -> FitResult:
@@ -203,6 +204,11 @@ def fit_joint(
         profile it out (a free displacement of the excluded wall layer; see
         docs/fit.md).  Both models get one parameter more per seed, so the
         evidence's parameter difference is unchanged.
+    leave_one_seed_out : bool
+        With two or more fitted seeds, an "anomalous" (or "fast-decay") joint
+        call must survive leaving out each seed in turn, else it becomes
+        "undetermined" with a reason naming the seed (default True; the
+        refits are listed in ``FitResult.leave_one_seed_out``).
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
 
@@ -258,7 +264,36 @@ def fit_joint(
     _fill_d0(res, problem, scale2)
     _fill_evidence(res, problem, scale2)
     classify(res, decision)
+    if leave_one_seed_out and res.response in ("anomalous", "fast-decay") and len(blocks) > 1:
+        _check_each_seed(res, profiles, used, r_out, r_in, dict(
+            shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
+            kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
+            cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance, rule=decision))
     return res
+
+
+def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: list[int], r_out: float,
+                     r_in: float, options: dict[str, Any]) -> None:
+    """A joint call of screening (or fast decay) must not hinge on one seed.
+
+    The joint fit is repeated without each fitted seed in turn; if any of those
+    fits has another class, the point becomes "undetermined" and ``reason``
+    names the seed and what the others say.  One packing whose deviation from
+    the others lies along the model, far beyond its stated errors, can
+    otherwise carry the evidence of the whole point (measured on the seed
+    scatter of real runs; docs/fit.md).
+    """
+    res.leave_one_seed_out = []
+    for i in used:
+        rest = [p for j, p in enumerate(profiles) if j != i]
+        sub = fit_joint(rest, r_out, r_in, leave_one_seed_out=False, **options)
+        res.leave_one_seed_out.append({"seed": i, "response": sub.response, "delta_bic": sub.delta_bic,
+                                       "kappa": sub.kappa})
+        if sub.response != res.response and res.reason == "":
+            res.reason = (f"{res.response} only with seed {i}: without it the other {len(used) - 1} seeds "
+                          f"give {sub.response} (delta_bic = {sub.delta_bic:.3g}, kappa = {sub.kappa:.3g})")
+    if res.reason:
+        res.response = "undetermined"
 
 
 def _per_seed(values: NDArray[np.float64], used: list[int], n_seeds: int) -> list[float]:

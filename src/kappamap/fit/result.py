@@ -97,6 +97,8 @@ class FitResult:
     inflate_errors: bool = True
     #: whether a free homogeneous dilation c r per seed was profiled out of both models
     dilation_nuisance: bool = False
+    #: joint "anomalous"/"fast-decay" calls: the refit without each seed (seed index, class, delta_bic, kappa)
+    leave_one_seed_out: list[dict[str, Any]] = field(default_factory=list)
     decision_rule: dict[str, float] = field(default_factory=dict)
     r_used: list[float] = field(default_factory=list, repr=False)
 
@@ -112,7 +114,7 @@ class FitResult:
             elif isinstance(v, (float, np.floating)):
                 out[k] = float(v)
             elif isinstance(v, list):
-                out[k] = [float(x) for x in v]
+                out[k] = [dict(x) if isinstance(x, dict) else float(x) for x in v]
             elif isinstance(v, dict):
                 out[k] = {str(a): float(b) for a, b in v.items()}
             else:
