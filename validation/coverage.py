@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         fr = fit_dataset(real, **FIT_OPTIONS)
         residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
         bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
-        runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
+        runs.append({"dir": run_dir, "record": record, "seed": record["parameters"]["seed"], "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
                      "real": real, "amp_gls": fr.amplitude_classical, "residual": residual, "amp": amp, "bc": bc,
                      "point": point_of(record), "n_atoms": int(record["parameters"]["n_atoms"]),
                      "inflation": float(record["inflation"]["inflation_percent"])})
@@ -260,7 +260,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                     ds = s["real"].copy()
                     ds["d_r"] = ("r", t + sign * s["dev"])
                     seed_fits.append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, point=point_label(point),
-                                             inflation=s["inflation"], fold=s["fold"]))
+                                             inflation=s["inflation"], fold=s["fold"], seed=s["seed"], sign=sign))
                     inputs.setdefault(kappa, []).append((sign, profile_input(ds)[0]))
         if len(seeds) < 2:
             continue
@@ -292,8 +292,18 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
             total += float(z @ z)
         dilation_share[point_label(point)] = along / total if total > 0 else math.nan
 
+    # per seed: its pull at kappa = 0.5 (sign +) and its error scale on classical truth (sign +)
+    per_seed: dict = collections.defaultdict(list)
+    for f in seed_fits:
+        if f["sign"] > 0 and f["kappa_true"] in (0.0, 0.5):
+            key = "pull_kappa=0.5" if f["kappa_true"] == 0.5 else "error_scale_classical"
+            per_seed[f["point"]].append((f["seed"], key, pull(f) if f["kappa_true"] == 0.5 else f["error_scale"]))
+    per_seed_out = {pt: {k: [v for _, kk, v in rows if kk == k] for k in ("pull_kappa=0.5", "error_scale_classical")}
+                    for pt, rows in per_seed.items()}
+
     out = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "seed_scatter_per_seed": per_seed_out,
         "seed_scatter_share_along_dilation": dilation_share,
         "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
