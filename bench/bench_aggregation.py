@@ -2,16 +2,16 @@
 
 The records are copies of real result records (``result.json``, with their
 shell covariances ``d_r_cov``), for example the 96 runs at N = 4000 of
-``validation/seed_scatter.yaml``: 1000 parameter points (10 k_n x 10 phi x 10
-inflations) of 10 seeds each.  Point p takes the seeds of real point
-``p mod (number of real points)``, so every joint fit is a fit of real seed
-profiles; only the coordinates are changed.  Timed in a fresh process (so
+``validation/seed_scatter.yaml`` (12 points x 8 seeds): 1250 parameter points
+of 8 seeds each.  Point p takes the seeds of real point ``p mod (number of
+real points)``, so every joint fit is a fit of real seed profiles (no seed
+used twice); only the coordinates are changed.  Timed in a fresh process (so
 that the peak memory is the aggregation's): reading the records, the phase
 map (``build_phase_map``, written to netCDF), and the summary
-(``build_summary``: 1000 joint fits of 10 seeds and the crossovers), with a
+(``build_summary``: 1250 joint fits of 8 seeds and the crossovers), with a
 per-stage breakdown of the summary.  Target: 10 s and 1 GiB in all.
 
-    .venv/bin/python bench/bench_aggregation.py --records RUNS_DIR [--points 1000]
+    .venv/bin/python bench/bench_aggregation.py --records RUNS_DIR [--points 1250] [--seeds 8]
 
 Prints the figures and merges them into bench/results/workflow.json.
 """
@@ -78,6 +78,7 @@ def write_records(directory: Path, points: list[list[dict]], n_points: int, n_se
     i = 0
     for p in range(n_points):
         k_n, phi, inflation = 1000.0 * 2 ** (p // 100), round(0.60 + 0.01 * (p // 10 % 10), 4), 5.0 + 5 * (p % 10)
+        # (distinct coordinates for every p: 10 inflations x 10 phi per k_n)
         seeds = points[p % len(points)]
         for s in range(n_seeds):
             rec = json.loads(json.dumps(seeds[s % len(seeds)]))
@@ -92,8 +93,8 @@ def write_records(directory: Path, points: list[list[dict]], n_points: int, n_se
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--records", type=Path, required=True, help="directory tree of real result.json records")
-    ap.add_argument("--points", type=int, default=1000)
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--points", type=int, default=1250)
+    ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
     points = real_points(args.records)
