@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check-per-run", type=int, default=12,
                     help="surrogates per run for the shell-mean variance check (no fit)")
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
+    ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--seed", type=int, default=20261215)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -99,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     check_by_n: dict = collections.defaultdict(lambda: collections.defaultdict(
         lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": [], "model_var": []}))
     for n_run, run_dir in enumerate(run_dirs):
+        if args.n_atoms and int(json.loads((run_dir / "run.json").read_text())["parameters"]["n_atoms"]) not in args.n_atoms:
+            continue
         record, rd = load_run(run_dir)
         r_out = float(record["derived"]["r_out"])
         point = point_of(record)
