@@ -142,7 +142,7 @@ def fit_profile(
 
 
 def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max: float,
-            min_count: int, eigen_floor: float
+            min_count: int, eigen_floor: float, dilation_nuisance: bool = False
             ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
     """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons."""
     blocks, used, kinds, notes, dropped = [], [], [], [], []
@@ -153,7 +153,10 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
             dropped.append(f"seed {i}: {why}" if len(profiles) > 1 else why)
             continue
         whiten, kind, note = make_whitener(shells.sem, shells.cov, eigen_floor)
-        blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten))
+        # a homogeneous dilation c r has the shell mean c r_mean exactly (r = the mean particle radius)
+        nuisance = whiten(shells.r)[:, None] if dilation_nuisance else None
+        blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten,
+                            nuisance=nuisance))
         used.append(i)
         kinds.append(kind)
         if note:
@@ -174,6 +177,8 @@ def fit_joint(
     grid_step: float = DEFAULT_GRID_STEP,
     inflate_errors: bool = True,
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
+    dilation_nuisance: bool = False,
+    leave_one_seed_out: bool = True,
     rule: DecisionRule | None = None,
     radii: str = "physical",
     d_imposed: float | None = None,
@@ -204,6 +209,16 @@ def fit_joint(
         Scale errors by ``sqrt(chi2_red_screened)`` when it exceeds 1.
     cov_eigen_floor : float
         Covariance regularisation (see :mod:`kappamap.fit.covariance`).
+    dilation_nuisance : bool
+        Add a free homogeneous dilation ``c r`` per seed to both models and
+        profile it out (a free displacement of the excluded wall layer; see
+        docs/fit.md).  Both models get one parameter more per seed, so the
+        evidence's parameter difference is unchanged.
+    leave_one_seed_out : bool
+        With two or more fitted seeds, an "anomalous" (or "fast-decay") joint
+        call must survive leaving out each seed in turn, else it becomes
+        "undetermined" with a reason naming the seed (default True; the
+        refits are listed in ``FitResult.leave_one_seed_out``).
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
     radii : {"physical", "floating"}
@@ -238,6 +253,7 @@ def fit_joint(
     decision = _rule_of(rule, rule_fields)
     res = FitResult(r_in=float(r_in), r_out=float(r_out), min_count=int(min_count),
                     inflate_errors=bool(inflate_errors), n_seeds=len(profiles),
+                    dilation_nuisance=bool(dilation_nuisance),
                     amplitude_model="shared" if shared_amplitude else "per-seed",
                     decision_rule=decision.as_dict())
     if kappa2_bounds is not None and not float(kappa2_bounds[0]) <= float(kappa2_bounds[1]):
@@ -251,7 +267,7 @@ def fit_joint(
     r_lo = r_min if r_min is not None else (float(r_in) if math.isfinite(r_in) else 0.0)
     r_hi = r_max if r_max is not None else float(r_out)
     blocks, used, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
-                                            cov_eigen_floor)
+                                                  cov_eigen_floor, dilation_nuisance)
     res.covariance = ("full" if kinds and all(k == "full" for k in kinds)
                       else "mixed" if "full" in kinds else "diagonal")
     res.cov_regularisation = "; ".join(notes)
@@ -282,7 +298,36 @@ def fit_joint(
     _fill_d0(res, problem, scale2)
     _fill_evidence(res, problem, scale2)
     classify(res, decision)
+    if leave_one_seed_out and res.response in ("anomalous", "fast-decay") and len(blocks) > 1:
+        _check_each_seed(res, profiles, used, r_out, r_in, dict(
+            shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
+            kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
+            cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance, rule=decision))
     return res
+
+
+def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: list[int], r_out: float,
+                     r_in: float, options: dict[str, Any]) -> None:
+    """A joint call of screening (or fast decay) must not hinge on one seed.
+
+    The joint fit is repeated without each fitted seed in turn; if any of those
+    fits has another class, the point becomes "undetermined" and ``reason``
+    names the seed and what the others say.  One packing whose deviation from
+    the others lies along the model, far beyond its stated errors, can
+    otherwise carry the evidence of the whole point (measured on the seed
+    scatter of real runs; docs/fit.md).
+    """
+    res.leave_one_seed_out = []
+    for i in used:
+        rest = [p for j, p in enumerate(profiles) if j != i]
+        sub = fit_joint(rest, r_out, r_in, leave_one_seed_out=False, **options)
+        res.leave_one_seed_out.append({"seed": i, "response": sub.response, "delta_bic": sub.delta_bic,
+                                       "kappa": sub.kappa})
+        if sub.response != res.response and res.reason == "":
+            res.reason = (f"{res.response} only with seed {i}: without it the other {len(used) - 1} seeds "
+                          f"give {sub.response} (delta_bic = {sub.delta_bic:.3g}, kappa = {sub.kappa:.3g})")
+    if res.reason:
+        res.response = "undetermined"
 
 
 def _per_seed(values: NDArray[np.float64], used: list[int], n_seeds: int) -> list[float]:
@@ -299,16 +344,16 @@ def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool, u
     NaN for seeds left out; ``amplitude`` and ``amplitude_classical`` are
     their means over the fitted seeds.
     """
-    n, k = problem.n_data, problem.n_amplitudes
+    n, k = problem.n_data, problem.n_amplitudes + problem.n_nuisance
     res.n_params_classical, res.n_params_screened = k, k + 1
     res.dof_classical, res.dof_screened = n - k, n - k - 1
     res.chi2_zero = problem.chi2_zero()
-    chi2_c, amps_c = problem.fit(np.array([0.0]))
-    res.chi2_classical = float(chi2_c[0])
+    k2 = float(signed_kappa2(search.s_best))
+    chi2_both, amps_both = problem.fit(np.array([0.0, k2]))  # classical and screened in one call
+    amps_c, amps = amps_both[:1], amps_both[1:]
+    res.chi2_classical = float(chi2_both[0])
     res.amplitudes_classical = _per_seed(amps_c[0], used, res.n_seeds)
     res.amplitude_classical = float(np.mean(amps_c[0]))
-    k2 = float(signed_kappa2(search.s_best))
-    _, amps = problem.fit(np.array([k2]))
     res.kappa2, res.kappa = k2, abs(search.s_best)
     res.amplitudes = _per_seed(amps[0], used, res.n_seeds)
     res.amplitude = float(np.mean(amps[0]))

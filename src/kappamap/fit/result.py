@@ -106,6 +106,10 @@ class FitResult:
     kappa2_search_max: float = _NAN
     min_count: int = DEFAULT_MIN_COUNT
     inflate_errors: bool = True
+    #: whether a free homogeneous dilation c r per seed was profiled out of both models
+    dilation_nuisance: bool = False
+    #: joint "anomalous"/"fast-decay" calls: the refit without each seed (seed index, class, delta_bic, kappa)
+    leave_one_seed_out: list[dict[str, Any]] = field(default_factory=list)
     decision_rule: dict[str, float] = field(default_factory=dict)
     # floating-radii mode (kappamap.fit.floating); NaN in the physical mode
     radii: str = "physical"
@@ -133,7 +137,7 @@ class FitResult:
             elif isinstance(v, (float, np.floating)):
                 out[k] = float(v)
             elif isinstance(v, list):
-                out[k] = [float(x) for x in v]
+                out[k] = [dict(x) if isinstance(x, dict) else float(x) for x in v]
             elif isinstance(v, dict):
                 out[k] = {str(a): float(b) for a, b in v.items()}
             else:
