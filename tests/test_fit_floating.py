@@ -121,7 +121,8 @@ def same(a, b):
         return a == b
     if b is None:
         return a is None or not math.isfinite(a)
-    return a == pytest.approx(b, rel=1e-9, abs=1e-12)
+    # the kappa search refines to 1e-6 (test_ensemble_fit checks it against brute force)
+    return a == pytest.approx(b, rel=1e-6, abs=1e-12)
 
 
 def test_physical_mode_reproduces_the_saved_fits_of_real_runs():
@@ -133,10 +134,16 @@ def test_physical_mode_reproduces_the_saved_fits_of_real_runs():
         bad = {k: (got[k], expected[k]) for k in KEYS if not same(got[k], expected[k])}
         assert not bad, f"{name}: {bad}"
     datasets = [xr.load_dataset(DATA / n) for n in ref["joint_files"]]
-    joint = fit_joint([profile_input(ds)[0] for ds in datasets], float(datasets[0].attrs["r_out"]),
-                      float(datasets[0].attrs["r_in"])).to_dict()
+    profiles = [profile_input(ds)[0] for ds in datasets]
+    r_out, r_in = float(datasets[0].attrs["r_out"]), float(datasets[0].attrs["r_in"])
+    # the references predate the leave-one-seed-out check, which can only relabel an
+    # anomalous or fast-decay call as undetermined: compare the fit itself without it
+    joint = fit_joint(profiles, r_out, r_in, leave_one_seed_out=False).to_dict()
     bad = {k: (joint[k], ref["joint"][k]) for k in KEYS if not same(joint[k], ref["joint"][k])}
     assert not bad
+    checked = fit_joint(profiles, r_out, r_in).to_dict()
+    assert checked["response"] in (joint["response"], "undetermined")
+    assert checked["kappa"] == pytest.approx(joint["kappa"], rel=1e-12)
 
 
 def test_floating_mode_on_real_runs_reads_the_imposed_displacement_from_the_profile():
