@@ -294,7 +294,8 @@ def fit_joint(
         return res
     search = search_kappa(problem, bounds, grid_step)
     scale2 = _fill_fit(res, problem, search, inflate_errors, used)
-    _fill_interval(res, problem, search, scale2)
+    s_lo, s_hi, at_bound = kappa_interval(problem, search, scale2)
+    res.set_kappa_interval(float(s_lo), float(s_hi), at_bound)
     _fill_d0(res, problem, scale2)
     _fill_evidence(res, problem, scale2)
     classify(res, decision)
@@ -372,18 +373,6 @@ def _fill_fit(res: FitResult, problem: Problem, search: Search, inflate: bool, u
     res.p_classical = (float(chdtrc(res.dof_classical, res.chi2_classical / scale2))
                        if res.dof_classical > 0 else _NAN)
     return scale2
-
-
-def _fill_interval(res: FitResult, problem: Problem, search: Search, scale2: float) -> None:
-    s_l, s_r, at_bound = kappa_interval(problem, search, scale2)
-    res.kappa_interval_at_bound = at_bound
-    res.kappa2_lo, res.kappa2_hi = float(signed_kappa2(s_l)), float(signed_kappa2(s_r))
-    res.kappa2_err = max(res.kappa2_hi - res.kappa2, res.kappa2 - res.kappa2_lo)
-    if s_l <= 0 <= s_r:
-        res.kappa_lo, res.kappa_hi = 0.0, max(abs(s_l), abs(s_r))
-    else:
-        res.kappa_lo, res.kappa_hi = min(abs(s_l), abs(s_r)), max(abs(s_l), abs(s_r))
-    res.kappa_err = max(res.kappa_hi - res.kappa, res.kappa - res.kappa_lo)
 
 
 def _fill_d0(res: FitResult, problem: Problem, scale2: float,

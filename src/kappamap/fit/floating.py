@@ -342,15 +342,8 @@ def fit_floating(res: FitResult, blocks: list[Block], used: list[int], bounds: t
     res.error_scale = math.sqrt(scale2)
     res.p_classical = (float(chdtrc(res.dof_classical, chi2_c / scale2)) if res.dof_classical > 0 else _NAN)
 
-    s_l, s_r, at_bound = kappa_interval(profile, search, scale2)  # type: ignore[arg-type]
-    res.kappa_interval_at_bound = at_bound
-    res.kappa2_lo, res.kappa2_hi = float(signed_kappa2(s_l)), float(signed_kappa2(s_r))
-    res.kappa2_err = max(res.kappa2_hi - res.kappa2, res.kappa2 - res.kappa2_lo)
-    if s_l <= 0 <= s_r:
-        res.kappa_lo, res.kappa_hi = 0.0, max(abs(s_l), abs(s_r))
-    else:
-        res.kappa_lo, res.kappa_hi = min(abs(s_l), abs(s_r)), max(abs(s_l), abs(s_r))
-    res.kappa_err = max(res.kappa_hi - res.kappa, res.kappa - res.kappa_lo)
+    s_lo, s_hi, at_bound = kappa_interval(profile, search, scale2)  # type: ignore[arg-type]
+    res.set_kappa_interval(float(s_lo), float(s_hi), at_bound)
     _r_out_interval(res, profile, k2, chi2_s + scale2)
 
     d_imp = _NAN if d_imposed is None else float(d_imposed)

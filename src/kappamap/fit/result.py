@@ -125,6 +125,21 @@ class FitResult:
     d_imposed: float = _NAN
     r_used: list[float] = field(default_factory=list, repr=False)
 
+    def set_kappa_interval(self, s_lo: float, s_hi: float, at_bound: bool) -> None:
+        """Fill the kappa2 and kappa intervals from the ends of the signed-kappa interval.
+
+        ``s_lo``, ``s_hi`` are signed kappa (``sign(kappa2) sqrt|kappa2|``, 1/lj length);
+        an interval that contains 0 gives ``kappa_lo = 0``.
+        """
+        self.kappa_interval_at_bound = at_bound
+        self.kappa2_lo, self.kappa2_hi = s_lo * abs(s_lo), s_hi * abs(s_hi)
+        self.kappa2_err = max(self.kappa2_hi - self.kappa2, self.kappa2 - self.kappa2_lo)
+        if s_lo <= 0 <= s_hi:
+            self.kappa_lo, self.kappa_hi = 0.0, max(abs(s_lo), abs(s_hi))
+        else:
+            self.kappa_lo, self.kappa_hi = min(abs(s_lo), abs(s_hi)), max(abs(s_lo), abs(s_hi))
+        self.kappa_err = max(self.kappa_hi - self.kappa, self.kappa - self.kappa_lo)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python dict (floats, ints, bools, str, list, dict); NaN kept as float NaN."""
         out: dict[str, Any] = {}
