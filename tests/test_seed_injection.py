@@ -83,3 +83,48 @@ def test_seed_deviations_have_the_stated_scatter(seeds):
         ok = np.isfinite(d) & np.isfinite(sem) & (sem > 0) & (r >= r_in) & (np.asarray(p.count) >= 10)
         ratios.append(np.mean((d[ok] / sem[ok]) ** 2))
     assert 0.5 <= float(np.mean(ratios)) <= 2.0, ratios
+
+
+DILATION_DATA = Path(__file__).parent / "data" / "seed_profiles_dilation_n4000.json"
+
+
+def _joint_null_calls(points, rng, patterns: int, **options) -> tuple[int, int]:
+    """Screening calls of joint fits on classical truth plus the seeds' own scatter with random signs."""
+    from kappamap.fit import fit_joint
+
+    calls = total = 0
+    for seeds in points:
+        dev, _ = _deviations(seeds)
+        truths = []
+        for p, r_out, r_in in seeds:
+            base = fit_profile(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_in, cov=p.cov, r_spread=p.r_spread)
+            truths.append(base.amplitude_classical * shell_basis(np.asarray(p.r), np.asarray(p.r_spread), 0.0, r_out))
+        r_out = float(np.mean([s[1] for s in seeds]))
+        r_in = float(np.mean([s[2] for s in seeds]))
+        for _ in range(patterns):
+            signs = rng.choice([-1.0, 1.0], size=len(seeds))
+            inputs = [type(p)(**{**vars(p), "d_r": t + s * d}) for (p, _, _), t, s, d in zip(seeds, truths, signs, dev)]
+            fr = fit_joint(inputs, r_out, r_in, **options)
+            calls += fr.response in ("anomalous", "fast-decay")
+            total += 1
+    return calls, total
+
+
+def test_joint_fit_of_seeds_is_not_fooled_by_their_dilation_scatter():
+    """The two points of the N = 4000 seed-scatter sweep whose joint nulls gave the most false screening
+    calls (tests/data): 8 real seeds each, their deviations with random signs on a classical truth.
+    Without the between-seed dilation variance (and the leave-one-seed-out check) the joint fit calls
+    most of these nulls screened (18-20 of 24 for three random sign sets), each check alone about half
+    (12-14), both together (the default) 0-3."""
+    points = []
+    for point in json.loads(DILATION_DATA.read_text())["points"]:
+        seeds = []
+        for run in point["runs"]:
+            p, _ = profile_input(run["profile"])
+            seeds.append((p, float(run["profile"]["r_out"]), float(run["profile"]["r_in"])))
+        points.append(seeds)
+    plain, n = _joint_null_calls(points, np.random.default_rng(7), 12, dilation_scatter_variance=False,
+                                 leave_one_seed_out=False)
+    default, n = _joint_null_calls(points, np.random.default_rng(7), 12)
+    assert plain >= 12, f"{plain} of {n}"
+    assert default <= 4, f"{default} of {n}"

@@ -61,7 +61,8 @@ def fit_row(fr, kappa_true: float, **extra) -> dict:
     return {"kappa_true": kappa_true, "response": fr.response, "delta_bic": fr.delta_bic, "kappa": fr.kappa,
             "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
             "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr, "error_scale": fr.error_scale,
-            "chi2_red_screened": fr.chi2_red_screened, **extra}
+            "chi2_red_screened": fr.chi2_red_screened, "dilation_tau2": fr.dilation_tau2,
+            "kappa_jackknife_err": fr.kappa_jackknife_err, "n_seeds_used": fr.n_seeds_used, **extra}
 
 
 def pull(f: dict) -> float:
@@ -149,10 +150,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=20261217)
     ap.add_argument("--dilation-nuisance", choices=("0", "1", "default"), default="default",
                     help="fit with (1) or without (0) a free dilation c r per seed (default: the fit's default)")
+    ap.add_argument("--dilation-scatter", choices=("0", "1", "default"), default="default",
+                    help="joint fits with (1) or without (0) the between-seed dilation variance (default: the fit's)")
+    ap.add_argument("--seed-scatter-only", action="store_true",
+                    help="only test 2 (seed scatter, single and joint); no surrogates")
     args = ap.parse_args(argv)
     global FIT_OPTIONS
     FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
-    blocks = [parse_block(b) for b in args.blocks.split(",")]
+    if args.dilation_scatter != "default":
+        FIT_OPTIONS["dilation_scatter_variance"] = args.dilation_scatter == "1"
+    blocks = [] if args.seed_scatter_only else [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
     wx = DEFAULT_WALL_EXCLUSION
@@ -215,7 +222,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
     def mismatch(block: str, fold: int) -> float:
         a, b = corr["surrogates"][block][f"fold{fold}"], corr["seed"][f"fold{fold}"]
         return float(sum((x - y) ** 2 for x, y in zip(a, b)))
-    chosen = min(corr["surrogates"], key=lambda b: mismatch(b, 0))
+    chosen = min(corr["surrogates"], key=lambda b: mismatch(b, 0)) if blocks else None
     print(f"N={n_atoms}: seed lag correlations {np.round(corr['seed']['fold0'], 2)}, chosen block {chosen} "
           f"({time.time() - t0:.0f} s)", flush=True)
 
@@ -314,16 +321,18 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
             "per_shell_median": np.nanmedian(np.array(stated_ratio), axis=0).tolist() if stated_ratio else [],
             "note": "the surrogate's own d_r_sem**2 over that of the real run it was made from (shells from r = 0)"},
         "surrogates": {b: report(fs) for b, fs in sur_fits.items()},
-        "surrogates_chosen_block_out_of_fold": report([f for f in sur_fits[chosen] if f["fold"] == 1]),
+        "surrogates_chosen_block_out_of_fold": (report([f for f in sur_fits[chosen] if f["fold"] == 1])
+                                                if blocks else {}),
         "seed_scatter_single": report(seed_fits),
         "seed_scatter_joint": report(joint_fits),
+        "seed_scatter_joint_fits": joint_fits,
         "notes": ("seed-scatter single fits use each deviation with both signs (2 fits per seed and truth); "
                   "joint fits draw random signs per seed, so replicas of one point are not independent: "
                   "the effective sample is about the number of points"),
         "seconds": time.time() - t0,
     }
     for name, rep in [(f"surrogates block {b}", out["surrogates"][b]) for b in out["surrogates"]] + [
-            ("surrogates chosen block, fold 1", out["surrogates_chosen_block_out_of_fold"]),
+            *([("surrogates chosen block, fold 1", out["surrogates_chosen_block_out_of_fold"])] if blocks else []),
             ("seed scatter single", out["seed_scatter_single"]), ("seed scatter joint", out["seed_scatter_joint"])]:
         cov = {k: round(v["coverage"]["rate"], 3) for k, v in rep["by_kappa_true"].items() if "coverage" in v}
         fa = rep.get("classical", {}).get("false_anomalous", {})

@@ -330,8 +330,12 @@ ENSEMBLE_SHARED_AMPLITUDE = False
 
 ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
     "kappa": ("1 / lj length", "kappa of the joint fit of all seeds"),
-    "kappa_lo": ("1 / lj length", "lower end of the profile-likelihood interval of the joint kappa"),
-    "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of the joint kappa"),
+    "kappa_lo": ("1 / lj length", "lower end of the 68 % interval of the joint kappa (see kappa_interval_method)"),
+    "kappa_hi": ("1 / lj length", "upper end of the 68 % interval of the joint kappa (see kappa_interval_method)"),
+    "kappa_jackknife_err": ("1 / lj length", "jackknife standard error of the signed joint kappa over the "
+                                             "leave-one-seed-out refits (anomalous and fast-decay calls; else NaN)"),
+    "dilation_tau2": ("dimensionless", "between-seed variance of a homogeneous dilation strain, estimated from "
+                                       "the seeds and added to every seed's covariance (NaN: under 3 seeds)"),
     "kappa_err": ("1 / lj length", "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
     "kappa2": ("1 / lj length^2", "signed kappa squared of the joint fit (negative: modified Bessel branch)"),
     "kappa2_lo": ("1 / lj length^2", "lower end of the profile-likelihood interval of the joint kappa2"),
@@ -492,6 +496,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
             response=RESPONSE_CODES.get(fit["response"], RESPONSE_CODES["undetermined"]),
             fit_covariance=COVARIANCE_CODES.get(fit["covariance"], COVARIANCE_CODES["diagonal"]),
             fit_notes="; ".join(filter(None, [left_out, fit["reason"], fit["notes"], fit["cov_regularisation"]])),
+            kappa_interval_method=fit["kappa_interval_method"],
             r_out=float(np.nanmean([float(m["profile"]["r_out"]) for m in shown])),
             n_seeds=len(all_members),
             n_seeds_excluded=len(excluded),
@@ -525,6 +530,9 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                                           "shell errors of the joint fit (diagonal: d_r_sem only)")
     ds["fit_notes"] = ds["fit_notes"].fillna("").astype(str)
     ds["fit_notes"].attrs.update(long_name="why the joint fit is undetermined, fallbacks taken, regularisation")
+    ds["kappa_interval_method"] = ds["kappa_interval_method"].fillna("").astype(str)
+    ds["kappa_interval_method"].attrs.update(
+        long_name="how kappa_lo and kappa_hi were made: profile likelihood, or jackknife over seeds")
     attrs = {name: ua for name, ua in ENSEMBLE_FIT_FIELDS.items()}
     attrs.update({_fraction_name(name): ("dimensionless", f"fraction of the fitted seeds classified {name}")
                   for name in RESPONSES})

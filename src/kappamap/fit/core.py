@@ -28,9 +28,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import chdtrc
+from scipy.stats import t as student_t
 
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
+from kappamap.fit.dilation import MIN_SEEDS_DILATION, dilation_scatter, with_dilation_variance
 from kappamap.fit.floating import (
     DELTA_BIC_ANOMALOUS_FLOATING,
     R_OUT_FLOAT_RANGE,
@@ -58,6 +60,8 @@ if TYPE_CHECKING:  # xarray is only needed by the caller of fit_dataset
 __all__ = ["ProfileInput", "fit_profile", "fit_joint", "fit_dataset", "profile_input"]
 
 _NAN = math.nan
+#: two-sided probability of one standard deviation of a normal law
+ONE_SIGMA = 0.6826894921370859
 _RULE_FIELDS = {f.name for f in fields(DecisionRule)}
 
 
@@ -178,6 +182,7 @@ def fit_joint(
     inflate_errors: bool = True,
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
     dilation_nuisance: bool = False,
+    dilation_scatter_variance: bool = True,
     leave_one_seed_out: bool = True,
     rule: DecisionRule | None = None,
     radii: str = "physical",
@@ -214,6 +219,13 @@ def fit_joint(
         profile it out (a free displacement of the excluded wall layer; see
         docs/fit.md).  Both models get one parameter more per seed, so the
         evidence's parameter difference is unchanged.
+    dilation_scatter_variance : bool
+        With at least :data:`~kappamap.fit.dilation.MIN_SEEDS_DILATION` fitted
+        seeds (and no ``dilation_nuisance``), add to every seed's covariance
+        the between-seed variance ``tau2`` of a homogeneous dilation ``c r``,
+        estimated from the seeds' own scatter (default True; see
+        :mod:`kappamap.fit.dilation`; ``dilation_tau2`` and
+        ``dilation_q`` record it).  A common signal is not counted as scatter.
     leave_one_seed_out : bool
         With two or more fitted seeds, an "anomalous" (or "fast-decay") joint
         call must survive leaving out each seed in turn, else it becomes
@@ -278,6 +290,10 @@ def fit_joint(
         res.reason = "; ".join(dropped) if len(profiles) == 1 else (
             f"no seed has >= {MIN_SHELLS} usable shells: " + "; ".join(dropped))
         return res
+    if dilation_scatter_variance and not dilation_nuisance and len(blocks) >= MIN_SEEDS_DILATION:
+        scatter = dilation_scatter(blocks, float(r_out))
+        res.dilation_tau2, res.dilation_q = scatter.tau2, scatter.q
+        blocks = with_dilation_variance(blocks, scatter.tau2)
     problem = Problem(blocks=blocks, r_out=float(r_out), shared_amplitude=bool(shared_amplitude))
     res.r_used = [float(v) for b in blocks for v in b.x]
     res.r_min_fit = float(min(b.x[0] for b in blocks))
@@ -303,7 +319,8 @@ def fit_joint(
         _check_each_seed(res, profiles, used, r_out, r_in, dict(
             shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
-            cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance, rule=decision))
+            cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
+            dilation_scatter_variance=dilation_scatter_variance, rule=decision))
     return res
 
 
@@ -319,16 +336,42 @@ def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: lis
     scatter of real runs; docs/fit.md).
     """
     res.leave_one_seed_out = []
+    signed = []
     for i in used:
         rest = [p for j, p in enumerate(profiles) if j != i]
         sub = fit_joint(rest, r_out, r_in, leave_one_seed_out=False, **options)
         res.leave_one_seed_out.append({"seed": i, "response": sub.response, "delta_bic": sub.delta_bic,
                                        "kappa": sub.kappa})
+        signed.append(math.copysign(sub.kappa, sub.kappa2))
         if sub.response != res.response and res.reason == "":
             res.reason = (f"{res.response} only with seed {i}: without it the other {len(used) - 1} seeds "
                           f"give {sub.response} (delta_bic = {sub.delta_bic:.3g}, kappa = {sub.kappa:.3g})")
+    _jackknife_interval(res, np.asarray(signed))
     if res.reason:
         res.response = "undetermined"
+
+
+def _jackknife_interval(res: FitResult, signed: NDArray[np.float64]) -> None:
+    """Replace the kappa interval by the seeds' own scatter: the jackknife over the leave-one-out refits.
+
+    The profile-likelihood interval is only as good as each seed's stated
+    covariance; the jackknife standard error ``sqrt((n - 1) / n * sum (s_i -
+    s_mean)**2)`` of the signed kappa ``s`` measures the seed-to-seed scatter
+    itself.  The interval becomes ``s_hat -+ t sd`` with Student's ``t`` for
+    ``n - 1`` degrees of freedom at the 68.27 % level.  Needs 3 or more seeds.
+    Measured on the seed scatter of real runs (docs/error-model.md), the
+    profile-likelihood interval of a joint fit covers 0.40-0.78 of injected
+    truths, the jackknife 0.53-0.67.
+    """
+    n = len(signed)
+    if n < MIN_SEEDS_DILATION or not np.all(np.isfinite(signed)):
+        return
+    sd = math.sqrt((n - 1) / n * float(np.sum((signed - signed.mean()) ** 2)))
+    res.kappa_jackknife_err = sd
+    s_hat = math.copysign(res.kappa, res.kappa2)
+    half = float(student_t.ppf(0.5 + ONE_SIGMA / 2, n - 1)) * sd
+    res.set_kappa_interval(s_hat - half, s_hat + half, res.kappa_interval_at_bound)
+    res.kappa_interval_method = "jackknife over seeds"
 
 
 def _per_seed(values: NDArray[np.float64], used: list[int], n_seeds: int) -> list[float]:

@@ -108,6 +108,16 @@ class FitResult:
     inflate_errors: bool = True
     #: whether a free homogeneous dilation c r per seed was profiled out of both models
     dilation_nuisance: bool = False
+    #: between-seed variance of a homogeneous dilation strain added to every seed's covariance
+    #: [dimensionless]; NaN when not estimated (one seed, too few seeds, or switched off)
+    dilation_tau2: float = _NAN
+    #: how kappa_lo / kappa_hi were made: "profile likelihood", or "jackknife over seeds" (joint
+    #: anomalous / fast-decay calls of 3 or more seeds, from their leave-one-seed-out refits)
+    kappa_interval_method: str = "profile likelihood"
+    #: jackknife standard error of the signed kappa from the leave-one-seed-out refits [1/lj length]
+    kappa_jackknife_err: float = _NAN
+    #: Cochran's Q of the seeds' dilation strains (expectation n_seeds - 1 without extra scatter)
+    dilation_q: float = _NAN
     #: joint "anomalous"/"fast-decay" calls: the refit without each seed (seed index, class, delta_bic, kappa)
     leave_one_seed_out: list[dict[str, Any]] = field(default_factory=list)
     decision_rule: dict[str, float] = field(default_factory=dict)

@@ -90,7 +90,10 @@ class Block:
     ``x`` [lj length] shape (n,); ``spread`` [lj length] shape (n,); ``y`` the
     whitened shell means (dimensionless) shape (n,); ``whiten`` the whitener;
     ``nuisance`` None or the whitened shell values of extra linear terms that
-    both models share (shape (n, k)), profiled out like the amplitude.
+    both models share (shape (n, k)), profiled out like the amplitude;
+    ``random_effect`` None or ``(u, tau2)``: a term ``c u`` (``u`` whitened,
+    shape (n,)) with a random coefficient of variance ``tau2``, i.e. the
+    covariance ``I + tau2 u u^T`` in whitened units (:mod:`kappamap.fit.dilation`).
     """
 
     x: NDArray[np.float64]
@@ -98,6 +101,7 @@ class Block:
     y: NDArray[np.float64]
     whiten: Whitener
     nuisance: NDArray[np.float64] | None = None
+    random_effect: tuple[NDArray[np.float64], float] | None = None
 
     def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
         """Whitened shell basis (see :func:`shell_basis`), shape (m, n) for ``kappa2`` of shape (m,)."""
@@ -146,6 +150,23 @@ class Problem:
             self._u[j, :n, :int(keep.sum())] = q[:, keep]
             self._n_nuisance += int(keep.sum())
             y[j] -= self._u[j] @ (self._u[j].T @ y[j])
+        # random effects: whitened again for the covariance I + tau2 u u^T, by scaling the component
+        # along the unit vector g = u / |u| by f = (1 + tau2 |u|^2)^-1/2 (data and every basis alike)
+        self._g = np.zeros((nb, n_max))
+        self._g_shrink = np.zeros(nb)  # 1 - f
+        for j, (blk, n) in enumerate(zip(self.blocks, self._sizes)):
+            if blk.random_effect is None:
+                continue
+            if blk.nuisance is not None:
+                raise ValueError("a block cannot have both a free nuisance and a random effect")
+            u, tau2 = np.asarray(blk.random_effect[0], dtype=float), float(blk.random_effect[1])
+            norm2 = float(u @ u)
+            if not (norm2 > 0 and tau2 > 0):
+                continue
+            self._g[j, :n] = u / math.sqrt(norm2)
+            self._g_shrink[j] = 1.0 - 1.0 / math.sqrt(1.0 + tau2 * norm2)
+            y[j] -= self._g_shrink[j] * self._g[j] * (self._g[j] @ y[j])
+        self._has_random = bool(np.any(self._g_shrink > 0))
         self._quad, self._mix, self._y, self._n_max = quad.ravel(), mix, y, n_max
 
     @property
@@ -173,6 +194,9 @@ class Problem:
         out = np.matmul(raw, self._mix)
         if self._n_nuisance:
             out -= np.matmul(np.matmul(out, self._u), self._u.transpose(0, 2, 1))
+        if self._has_random:
+            along = np.einsum("bmn,bn->bm", out, self._g) * self._g_shrink[:, None]
+            out -= along[:, :, None] * self._g[:, None, :]
         return out
 
     def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
