@@ -23,7 +23,7 @@ FIT_UNITS: dict[str, str] = {
     "kappa2_hi": "1/lj length^2", "kappa2_search_min": "1/lj length^2",
     "kappa2_search_max": "1/lj length^2",
     "kappa": "1/lj length", "kappa_err": "1/lj length", "kappa_lo": "1/lj length",
-    "kappa_hi": "1/lj length",
+    "kappa_hi": "1/lj length", "kappa_jackknife_err": "1/lj length",
     "d0": "lj length", "d0_err": "lj length", "d0_classical": "lj length",
     "d0_classical_err": "lj length", "r_min_fit": "lj length", "r_max_fit": "lj length",
     "r_in": "lj length", "r_out": "lj length",
