@@ -325,6 +325,7 @@ def plot_size_scaling(ds: xr.Dataset, path_stem: str, threshold: float = 8.0,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     for j, coords in enumerate(fitted_curves(ds)):
@@ -358,6 +359,11 @@ def plot_size_scaling(ds: xr.Dataset, path_stem: str, threshold: float = 8.0,
     axes[2].axhline(threshold, color="k", ls="--", lw=0.8, label=f"anomalous above {threshold:g}")
     axes[2].set(xscale="log", xlabel="N (spheres)", ylabel="delta_bic of the joint fit (dimensionless)",
                 title="evidence for screening against N")
+    # the sizes themselves as the ticks: log-axis minor labels (3 x 10^3, 4 x 10^3, ...) overlap
+    sizes = [int(v) for v in ds[SIZE_DIM].values]
+    for ax in axes[1:]:
+        ax.set_xticks(sizes, [f"{v:d}" for v in sizes], rotation=30)
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axes[2].legend(fontsize=7)
     axes[0].legend(fontsize=7)
     paths = []
