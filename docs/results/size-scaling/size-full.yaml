@@ -1,0 +1,7 @@
+# Overlay of config/size.yaml: the size study with N = 42876 (3 seeds of each case).
+#   snakemake --profile profiles/slurm --configfile config/size.yaml config/size-full.yaml
+# See docs/size-scaling.md for its cost.
+extra_points: config/size_points_full.tsv
+resources:
+  pack_runtime: 600                      # minutes; the soft packing at N = 42876 needs hours of 2 cores
+  inflate_runtime: 300                   # minutes
