@@ -169,3 +169,62 @@ def test_console_script_names_a_bad_summary(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "old_summary.nc" in err and "kappa2_hi" in err
     assert not (tmp_path / "s.nc").exists()
+
+
+def pressure_summary(kappa_inf, c, phis):
+    """A soft curve whose phi changes with N (one phi per size), exact kappa = kappa_inf + c / r_out."""
+    coords = {"n_atoms": SIZES, "k_n": [2000.0], "phi": sorted(set(phis)), "drag_ratio": [0.0035],
+              "inflation": [30.0]}
+    shape = tuple(len(v) for v in coords.values())
+    data = {name: np.full(shape, np.nan) for name in
+            ("kappa2", "kappa2_lo", "kappa2_hi", "delta_bic", "r_out", "pressure_over_k_n", "n_seeds", "response")}
+    for i, (n, phi) in enumerate(zip(SIZES, phis)):
+        r = r_out_of(n, phi)
+        s = kappa_inf + c / r
+        idx = (i, 0, coords["phi"].index(phi), 0, 0)
+        data["kappa2"][idx], data["kappa2_lo"][idx], data["kappa2_hi"][idx] = s * s, (s - 0.05) ** 2, (s + 0.05) ** 2
+        data["delta_bic"][idx], data["r_out"][idx], data["pressure_over_k_n"][idx] = 20.0, r, 2e-4
+        data["n_seeds"][idx], data["response"][idx] = 4, 1
+    return xr.Dataset({k: (tuple(coords), v) for k, v in data.items()}, coords=coords)
+
+
+def test_fixed_pressure_curves_join_the_phi_of_every_size():
+    """phi grows with N along the curve: fixed-phi curves have one size each (no fit); the fixed-pressure
+    curve has all four, recovers kappa_inf exactly and keeps each size's phi."""
+    phis = [0.626, 0.634, 0.639, 0.644]
+    summary = pressure_summary(0.4, 3.0, phis)
+    per_phi = size_scaling(summary)
+    assert np.all(per_phi["n_sizes"].fillna(0).values <= 1)
+    assert np.all(np.isnan(per_phi["kappa_inf"].values))
+    joined = size_scaling(summary, curves="fixed-pressure")
+    assert "phi" not in joined.dims and joined.attrs["curves"] == "fixed-pressure"
+    point = joined.squeeze()
+    assert int(point.n_sizes) == 4
+    assert float(point.kappa_inf) == pytest.approx(0.4, abs=1e-9)
+    assert float(point.finite_size_c) == pytest.approx(3.0, rel=1e-9)
+    np.testing.assert_allclose(point["phi"].values, phis)
+    assert point["phi"].attrs["units"] == "dimensionless"
+
+
+def test_fixed_pressure_refuses_two_phis_at_one_size():
+    summary = pressure_summary(0.4, 3.0, [0.626, 0.634, 0.639, 0.644])
+    # give N = 5000 a second fitted phi
+    extra = summary.sel(n_atoms=5000, phi=0.634)
+    for name in ("kappa2", "kappa2_lo", "kappa2_hi", "delta_bic", "r_out", "pressure_over_k_n", "n_seeds", "response"):
+        summary[name].loc[{"n_atoms": 5000, "phi": 0.639}] = extra[name]
+    with pytest.raises(ValueError, match="one phi per size.*n_atoms.*5000.*0.634, 0.639"):
+        size_scaling(summary, curves="fixed-pressure")
+    with pytest.raises(ValueError, match="curves must be one of"):
+        size_scaling(summary, curves="fixed-N")
+
+
+def test_console_script_size_scaling_fixed_pressure(tmp_path, capsys):
+    path = tmp_path / "summary.nc"
+    pressure_summary(0.4, 3.0, [0.626, 0.634, 0.639, 0.644]).to_netcdf(path)
+    out = tmp_path / "scaling.nc"
+    assert main(["size-scaling", str(path), "--out", str(out), "--curves", "fixed-pressure",
+                 "--figure", str(tmp_path / "fig")]) == 0
+    assert "fixed P/k_n" in capsys.readouterr().out
+    assert (tmp_path / "fig.png").stat().st_size > 0
+    with xr.open_dataset(out) as ds:
+        assert float(ds.kappa_inf.squeeze()) == pytest.approx(0.4, abs=1e-9)

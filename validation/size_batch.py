@@ -55,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--configfile", nargs="+", required=True)
     parser.add_argument("--out", required=True)
+    parser.add_argument("--curves", choices=("fixed-phi", "fixed-pressure"), default="fixed-phi",
+                        help="what a size curve holds fixed (kappamap.sizescaling.CURVES)")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     config = load_config(args.configfile, base=REPO / "config" / "config.yaml")
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     write_netcdf(summary, out / "phase_map_summary.nc")
     sizes = sorted({int(r["parameters"]["n_atoms"]) for r in records})
     if len(sizes) >= MIN_SIZES:
-        scaling = size_scaling(summary)
+        scaling = size_scaling(summary, curves=args.curves)
         write_netcdf(scaling, out / "size_scaling.nc")
         plot_size_scaling(scaling, str(out / "size_scaling"), formats=("png",))
     cost = cost_table(phase_map)

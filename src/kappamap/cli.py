@@ -201,6 +201,9 @@ def _register_size_scaling(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output netCDF (size_scaling.nc)")
     p.add_argument("--figure", default=None, help="figure path without suffix (writes .png and .pdf)")
     p.add_argument("--level", type=float, default=0.68, help="confidence level of the intervals (default 0.68)")
+    p.add_argument("--curves", choices=("fixed-phi", "fixed-pressure"), default="fixed-phi",
+                   help="what a size curve holds fixed: phi (default), or the distance from jamming "
+                        "(phi changes with N; exactly one phi with a fit per size and curve)")
     p.set_defaults(func=_cmd_size_scaling)
 
 
@@ -216,7 +219,7 @@ def _cmd_size_scaling(args: argparse.Namespace) -> int:
         raise InputError(f"--level {args.level}: must be in (0, 1)")
     try:
         with xr.open_dataset(args.summary) as summary:
-            ds = size_scaling(summary.load(), level=args.level)
+            ds = size_scaling(summary.load(), level=args.level, curves=args.curves)
     except ValueError as exc:
         raise InputError(f"{args.summary}: {exc}") from None
     write_netcdf(ds, args.out)

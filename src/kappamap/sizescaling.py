@@ -2,7 +2,11 @@
 
 The input is the seed-ensemble summary (``phase_map_summary.nc``,
 :func:`kappamap.phasemap.build_summary`), read by its coordinates.  A *curve* is
-one (k_n, phi, drag_ratio, inflation) with the packing size ``n_atoms`` varying.
+one (k_n, phi, drag_ratio, inflation) with the packing size ``n_atoms`` varying
+(``curves="fixed-phi"``), or one (k_n, drag_ratio, inflation) whose phi changes
+with N so that the distance from jamming stays fixed (``curves="fixed-pressure"``:
+at every size exactly one phi has a joint fit; the phi and the measured P/k_n of
+each size are kept).
 
 The finite-size form is ``kappa(r_out) = kappa_inf + c / r_out``:
 
@@ -42,6 +46,34 @@ REQUIRED = ("kappa2", "kappa2_lo", "kappa2_hi", "delta_bic", "response", "r_out"
 """Summary variables the size scaling reads."""
 MIN_SIZES = 3
 """Fewest sizes with a finite kappa for the kappa_inf fit and the evidence trend."""
+CURVES = ("fixed-phi", "fixed-pressure")
+"""What is held fixed along a size curve besides k_n, drag_ratio and inflation."""
+
+
+def curve_dims(curves: str) -> tuple[str, ...]:
+    """The coordinates fixed along one size curve: :data:`CURVE_DIMS`, or without phi."""
+    if curves not in CURVES:
+        raise ValueError(f"curves must be one of {CURVES}, got {curves!r}")
+    return CURVE_DIMS if curves == "fixed-phi" else tuple(d for d in CURVE_DIMS if d != "phi")
+
+
+def _one_phi_per_size(summary: xr.Dataset) -> xr.Dataset:
+    """The summary on the fixed-pressure curves: at each size and curve the one phi with a joint fit.
+
+    Raises ValueError naming the curve and size where several phis have a fit.
+    """
+    fitted = np.isfinite(summary["delta_bic"])
+    several = fitted.sum("phi") > 1
+    if bool(several.any()):
+        where = several.where(several, drop=True).stack(point=[SIZE_DIM, "k_n", "drag_ratio", "inflation"])
+        first = dict(zip([SIZE_DIM, "k_n", "drag_ratio", "inflation"], where["point"].values[0]))
+        phis = summary["phi"].values[fitted.sel(first).values]
+        raise ValueError(f"fixed-pressure curves need one phi per size, but {first} has joint fits at "
+                         f"phi = {', '.join(f'{p:g}' for p in phis)}")
+    kept = summary[list(REQUIRED)].where(fitted)
+    out = kept.max("phi", skipna=True)
+    out["phi_of_size"] = xr.where(fitted, summary["phi"], np.nan).max("phi", skipna=True)
+    return out
 
 
 def signed_kappa(kappa2: ArrayLike) -> np.ndarray:
@@ -157,8 +189,8 @@ def fit_kappa_inf(r_out: ArrayLike, kappa: ArrayLike, kappa_lo: ArrayLike, kappa
 
 _PER_SIZE = {
     "kappa": ("1 / lj length", "signed kappa sign(kappa2) sqrt|kappa2| of the joint fit of all seeds"),
-    "kappa_lo": ("1 / lj length", "lower end of the profile-likelihood interval of the signed kappa"),
-    "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of the signed kappa"),
+    "kappa_lo": ("1 / lj length", "lower end of the joint fit's 68 % interval of the signed kappa"),
+    "kappa_hi": ("1 / lj length", "upper end of the joint fit's 68 % interval of the signed kappa"),
     "kappa_r_out": ("dimensionless", "signed kappa times the wall radius"),
     "kappa_r_out_lo": ("dimensionless", "kappa_lo times the wall radius"),
     "kappa_r_out_hi": ("dimensionless", "kappa_hi times the wall radius"),
@@ -166,6 +198,7 @@ _PER_SIZE = {
     "r_out": ("lj length", "wall radius (seed mean)"),
     "pressure_over_k_n": ("dimensionless", "seed mean of the wall pressure over k_n before inflation"),
     "n_seeds": ("dimensionless", "seeds of the point"),
+    "phi": ("dimensionless", "packing fraction at this size (fixed-pressure curves only)"),
 }
 _PER_CURVE = {
     "kappa_inf": ("1 / lj length", "kappa extrapolated to 1/r_out = 0 (fit kappa = kappa_inf + c / r_out)"),
@@ -196,7 +229,8 @@ def _check(summary: xr.Dataset) -> None:
                          f"kappa2_hi were stored must be rebuilt from its runs)")
 
 
-def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_SIZES) -> xr.Dataset:
+def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_SIZES,
+                 curves: str = "fixed-phi") -> xr.Dataset:
     """kappa(N), delta_bic(N) and kappa_inf of every size curve of a seed-ensemble summary.
 
     Parameters
@@ -208,6 +242,10 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         Confidence level of the kappa_inf and delta_bic-slope intervals.
     min_sizes : int
         Fewest sizes with a finite joint fit for the curve's fits (at least 3).
+    curves : {"fixed-phi", "fixed-pressure"}
+        What a curve holds fixed (see the module docstring).  With
+        ``"fixed-pressure"`` the result has no ``phi`` dimension and a per-size
+        ``phi`` variable instead.
 
     Returns
     -------
@@ -223,17 +261,20 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
     Raises
     ------
     ValueError
-        If a needed dimension or variable is missing, or ``min_sizes < 3``.
+        If a needed dimension or variable is missing, ``min_sizes < 3``, an
+        unknown ``curves``, or (fixed-pressure) several phis at one size of a curve.
     """
     _check(summary)
     if min_sizes < 3:
         raise ValueError(f"min_sizes = {min_sizes}: a two-parameter fit needs at least 3 sizes to test anything")
-    has_fit = np.isfinite(summary["delta_bic"]).any(SIZE_DIM)
-    stacked = has_fit.stack(curve=list(CURVE_DIMS))
+    dims = curve_dims(curves)
+    source = summary if curves == "fixed-phi" else _one_phi_per_size(summary)
+    has_fit = np.isfinite(source["delta_bic"]).any(SIZE_DIM)
+    stacked = has_fit.stack(curve=list(dims))
     keep = stacked["curve"].values[stacked.values]
     if len(keep) == 0:
         raise ValueError("summary has no point with a joint fit")
-    sel = summary.stack(curve=list(CURVE_DIMS)).sel(curve=keep).transpose("curve", SIZE_DIM, ...)
+    sel = source.stack(curve=list(dims)).sel(curve=keep).transpose("curve", SIZE_DIM, ...)
     s = signed_kappa(sel["kappa2"].values)
     s_lo, s_hi = signed_kappa(sel["kappa2_lo"].values), signed_kappa(sel["kappa2_hi"].values)
     r_out = sel["r_out"].values.astype(float)
@@ -246,7 +287,9 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         "n_seeds": sel["n_seeds"].values.astype(float),
         "response": sel["response"].values.astype(float),
     }
-    curves: dict[str, list[Any]] = {name: [] for name in (*_PER_CURVE, "fit_reason")}
+    if curves == "fixed-pressure":
+        per_size["phi"] = sel["phi_of_size"].values.astype(float)
+    per_curve: dict[str, list[Any]] = {name: [] for name in (*_PER_CURVE, "fit_reason")}
     for i in range(len(keep)):
         kfit = fit_kappa_inf(r_out[i], s[i], s_lo[i], s_hi[i], level=level)
         ok = np.isfinite(s[i])
@@ -267,16 +310,17 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
             "n_sizes": int(ok.sum()), "fit_reason": "; ".join(filter(None, reasons)),
         }
         for name, value in values.items():
-            curves[name].append(value)
+            per_curve[name].append(value)
     curve_index = sel.indexes["curve"]
     ds = xr.Dataset(
         {name: (("curve", SIZE_DIM), values) for name, values in per_size.items()}
-        | {name: ("curve", np.asarray(values)) for name, values in curves.items()},
+        | {name: ("curve", np.asarray(values)) for name, values in per_curve.items()},
     ).assign_coords(xr.Coordinates.from_pandas_multiindex(curve_index, "curve")).assign_coords(
         {SIZE_DIM: sel[SIZE_DIM].values})
     ds = ds.unstack("curve")
     for name, (units, long_name) in {**_PER_SIZE, **_PER_CURVE}.items():  # response: the summary's attrs
-        ds[name].attrs.update(units=units, long_name=long_name)
+        if name in ds:
+            ds[name].attrs.update(units=units, long_name=long_name)
     for name in ("kappa_inf_lo", "kappa_inf_hi", "delta_bic_slope_lo", "delta_bic_slope_hi"):
         ds[name].attrs["confidence_level"] = level
     ds["response"].attrs = dict(summary["response"].attrs)
@@ -284,7 +328,7 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
     ds["response"].encoding["_FillValue"] = np.int8(-1)
     ds["fit_reason"] = ds["fit_reason"].fillna("").astype(str)
     ds["fit_reason"].attrs["long_name"] = "why a curve's fit is NaN (empty: both fits made)"
-    for name in (SIZE_DIM, *CURVE_DIMS):
+    for name in (SIZE_DIM, *dims):
         if name in summary.coords:
             ds[name].attrs.update(summary[name].attrs)
     ds.attrs.update(
@@ -292,20 +336,23 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
         finite_size_form="kappa(r_out) = kappa_inf + c / r_out, weighted by the kappa interval half-widths",
         evidence_trend="delta_bic = a + b ln N, unweighted least squares",
-        min_sizes=min_sizes,
+        min_sizes=min_sizes, curves=curves,
     )
     return ds
 
 
 def curve_label(coords: dict[str, Any]) -> str:
-    """``k_n = 2000, phi = 0.647, +30 %`` (units: k_n lj pressure, inflation percent)."""
-    return f"k_n = {coords['k_n']:g}, phi = {coords['phi']:g}, +{coords['inflation']:g} %"
+    """``k_n = 2000, phi = 0.647, +30 %``, or ``k_n = 2000, fixed P/k_n, +30 %`` without phi
+    (units: k_n lj pressure, inflation percent)."""
+    fixed = f"phi = {coords['phi']:g}" if "phi" in coords else "fixed P/k_n"
+    return f"k_n = {coords['k_n']:g}, {fixed}, +{coords['inflation']:g} %"
 
 
 def fitted_curves(ds: xr.Dataset) -> list[dict[str, Any]]:
     """Coordinates of the curves of a :func:`size_scaling` result that have a joint fit at some size."""
-    stacked = ds["n_sizes"].stack(curve=list(CURVE_DIMS))
-    return [dict(zip(CURVE_DIMS, key)) for key, n in zip(stacked["curve"].values, stacked.values)
+    dims = [d for d in CURVE_DIMS if d in ds["n_sizes"].dims]
+    stacked = ds["n_sizes"].stack(curve=dims)
+    return [dict(zip(dims, key)) for key, n in zip(stacked["curve"].values, stacked.values)
             if np.isfinite(n) and n > 0]
 
 
