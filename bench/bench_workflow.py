@@ -2,7 +2,8 @@
 
 1. DAG of a 10^4-run sweep: wall time of ``snakemake -n`` (target <= 30 s), median
    of 3, beside the same DAG shape built from bare shell rules (Snakemake's own
-   cost per job).
+   cost per job) and a one-job workflow (the fixed start-up of a ``snakemake``
+   call: imports, plugin registration).  ``--only-dag`` runs this part alone.
 2. Aggregation of 10^4 per-run records into the phase map and the seed
    ensembles: wall time and peak memory (target <= 60 s, <= 1 GiB). The records
    are synthetic copies of one real record from a tiny run, with their
@@ -13,13 +14,14 @@
 
 Prints the figures and writes bench/results/workflow.json.
 
-    python bench/bench_workflow.py [--skip-throughput | --only-throughput] [--throughput-subset]
+    python bench/bench_workflow.py [--only-dag | --skip-throughput | --only-throughput] [--throughput-subset]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import statistics
@@ -77,21 +79,36 @@ rule analyse:
 """
 
 
+# One job: the fixed cost of a ``snakemake`` call (imports, executor plugins) without a DAG to speak of.
+ONE_JOB_SNAKEFILE = """
+rule one:
+    output: "one.txt"
+    shell: "touch {output}"
+"""
+
+
 def dag_benchmark(work: Path, repeats: int = 3) -> dict:
-    """``snakemake -n`` of a 10^4-run sweep, and of a bare workflow with the same jobs (median of repeats)."""
+    """``snakemake -n`` of a 10^4-run sweep, of a bare workflow with the same jobs and of a
+    one-job workflow (median of ``repeats``, interleaved), with the load average before and after."""
     wf = workflow_copy(work / "dag")
     (wf / "big.yaml").write_text(yaml.safe_dump(BIG_SWEEP))
-    bare = work / "bare"
-    bare.mkdir()
-    (bare / "Snakefile").write_text(BARE_SNAKEFILE)
-    ours, floor = [], []
+    bare, one = work / "bare", work / "one"
+    for path, text in ((bare, BARE_SNAKEFILE), (one, ONE_JOB_SNAKEFILE)):
+        path.mkdir()
+        (path / "Snakefile").write_text(text)
+    load_before = list(os.getloadavg())
+    ours, floor, startup = [], [], []
     for _ in range(repeats):
         ours.append(snakemake(wf, "-n", "--quiet", "rules", "--cores", "2", "--configfile", "big.yaml"))
         floor.append(snakemake(bare, "-n", "--quiet", "rules", "--cores", "2"))
+        startup.append(snakemake(one, "-n", "--quiet", "rules", "--cores", "2"))
     return {"dag_runs": 10_000, "dag_packings": 1000, "dag_jobs": 21_003,
             "dag_dry_run_s": statistics.median(ours), "dag_dry_run_all_s": ours,
             "dag_bare_jobs": 21_001, "dag_bare_dry_run_s": statistics.median(floor), "dag_bare_dry_run_all_s": floor,
-            "dag_target_s": 30}
+            "dag_ratio_to_bare": statistics.median(ours) / statistics.median(floor),
+            "dag_startup_s": statistics.median(startup), "dag_startup_all_s": startup,
+            "dag_target_s": 30, "dag_target_ratio_to_bare": 1.5,
+            "dag_load_average_before": load_before, "dag_load_average_after": list(os.getloadavg())}
 
 
 AGGREGATE = """
@@ -160,6 +177,7 @@ def throughput_benchmark(work: Path, subset: bool, n_atoms: int, seeds: int) -> 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only-dag", action="store_true", help="only the DAG part (about 4 min)")
     parser.add_argument("--skip-throughput", action="store_true")
     parser.add_argument("--only-throughput", action="store_true")
     parser.add_argument("--throughput-subset", action="store_true",
@@ -174,6 +192,7 @@ def main() -> None:
         if not args.only_throughput:
             figures |= dag_benchmark(work)
             print(json.dumps(figures), flush=True)
+        if not (args.only_throughput or args.only_dag):
             # one real record to copy: a tiny run
             tiny = workflow_copy(work / "tiny")
             shutil.copy(REPO / "tests" / "config" / "tiny.yaml", tiny / "tiny.yaml")
@@ -181,7 +200,7 @@ def main() -> None:
             template = json.loads(next((tiny / "results" / "runs").rglob("result.json")).read_text())
             figures |= aggregation_benchmark(work, template)
             print(json.dumps(figures), flush=True)
-        if not args.skip_throughput:
+        if not (args.skip_throughput or args.only_dag):
             figures |= throughput_benchmark(work, args.throughput_subset, args.throughput_n, args.throughput_seeds)
     for key, value in figures.items():
         print(f"{key:32s} {value:.4g}" if isinstance(value, float) else f"{key:32s} {value}")
