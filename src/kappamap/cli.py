@@ -1,7 +1,10 @@
 """Console script ``kappamap``.
 
 Each subcommand is one ``_register_<name>(subparsers)`` function that adds its
-parser and sets ``func``; add a new one to ``SUBCOMMANDS``.
+parser and sets ``func``; add a new one to ``SUBCOMMANDS``.  ``pack``,
+``inflate`` and ``analyse`` are the workflow's per-run steps (its rules call
+them from ``shell:``); each logs to ``--log`` and, when it fails, writes the
+traceback there and one line with the reason to stderr, and exits with status 1.
 """
 
 from __future__ import annotations
@@ -15,7 +18,39 @@ from typing import Any
 
 from kappamap.files import InputError, check_input_file, check_output_file, json_safe
 
-__all__ = ["main", "build_parser", "SUBCOMMANDS", "json_safe"]
+__all__ = ["main", "build_parser", "SUBCOMMANDS", "json_safe", "JsonOption", "put_console_script_on_path"]
+
+
+def put_console_script_on_path() -> None:
+    """Put the directory of this Python's ``kappamap`` console script first on ``PATH``.
+
+    The workflow's rules call ``kappamap`` from ``shell:``; this makes it the one
+    installed with the Python that runs Snakemake (a virtual environment need not
+    be activated).  A software environment (``--sdm conda``) is activated later,
+    per job, and puts its own first.
+    """
+    import os
+
+    scripts = str(Path(sys.executable).parent)
+    path = os.environ.get("PATH", "")
+    if path.split(os.pathsep)[0] != scripts:
+        os.environ["PATH"] = os.pathsep.join([scripts, path]) if path else scripts
+
+
+class JsonOption(dict):
+    """A mapping whose ``str`` is one JSON object: a value for a JSON command-line option.
+
+    A workflow rule passes its ``params`` mapping to ``kappamap pack`` or ``analyse``
+    as ``{params.name:q}``.  Its ``repr`` stays that of the plain dict, which
+    Snakemake records to decide whether the parameters changed, so passing a
+    mapping this way reruns nothing.
+    """
+
+    def __str__(self) -> str:
+        return json.dumps(self, sort_keys=True, allow_nan=False)
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
 
 #: Units of the FitResult fields printed by ``kappamap fit``.
 FIT_UNITS: dict[str, str] = {
@@ -276,14 +311,236 @@ def _cmd_paper_table(args: argparse.Namespace) -> int:
     return 0
 
 
+class RunFailed(Exception):
+    """A per-run step failed; the message is the reason, the traceback is in the step's log."""
+
+
+def _json_object(text: str, option: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{option}: not a JSON object ({exc})") from None
+    if not isinstance(value, dict):
+        raise InputError(f"{option}: not a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _add_run_options(p: argparse.ArgumentParser, lammps: bool) -> None:
+    p.add_argument("--log", default=None,
+                   help="append progress, warnings and, on failure, the traceback to this file")
+    if not lammps:
+        return
+    p.add_argument("--lammps-log", default=None,
+                   help="LAMMPS log (default: log.lammps beside --record)")
+    p.add_argument("--ranks", type=int, default=1, help="MPI ranks of LAMMPS (default 1: serial)")
+    p.add_argument("--mpi", choices=("auto", "mpirun", "srun"), default="auto",
+                   help="MPI launcher for more than one rank (default auto: srun inside a SLURM job, "
+                        "else mpirun)")
+    p.add_argument("--omp-threads", type=int, default=0,
+                   help="OpenMP threads per rank with LAMMPS's OPENMP package (default 0: off)")
+    p.add_argument("--templates", default=None,
+                   help="directory of the LAMMPS input templates (default: the package's own)")
+
+
+def _launcher(args: argparse.Namespace) -> Any:
+    from kappamap.lammps import Launcher
+
+    if args.ranks < 1:
+        raise InputError(f"--ranks {args.ranks}: must be at least 1")
+    if args.omp_threads < 0:
+        raise InputError(f"--omp-threads {args.omp_threads}: must be at least 0")
+    return Launcher(ranks=args.ranks, mpi=args.mpi, omp_threads=args.omp_threads)
+
+
+def _templates(args: argparse.Namespace) -> Path:
+    from kappamap.simulate import TEMPLATES
+
+    if args.templates is None:
+        return Path(TEMPLATES)
+    path = Path(args.templates)
+    if not path.is_dir():
+        raise InputError(f"{path}: template directory does not exist")
+    return path
+
+
+def _logged(step: Callable[[argparse.Namespace, Any], int]) -> Callable[[argparse.Namespace], int]:
+    """Run ``step(args, log)`` with the ``kappamap`` loggers (and warnings) sent to ``args.log``.
+
+    A bad input is logged and re-raised (one line, status 2); any other failure
+    is logged with its traceback and becomes :class:`RunFailed` (one line, status 1).
+    """
+
+    def run(args: argparse.Namespace) -> int:
+        import logging
+
+        from kappamap.logs import log_to_file
+
+        if args.log is not None:
+            check_output_file(args.log)
+            log = log_to_file(args.log, f"kappamap.{args.command}", capture_warnings=True)
+        else:  # without a log file the reason of a failure is the one line on stderr
+            logging.getLogger("kappamap").addHandler(logging.NullHandler())
+            log = logging.getLogger(f"kappamap.{args.command}")
+        try:
+            return step(args, log)
+        except InputError as exc:
+            log.error("%s", exc)
+            raise
+        except Exception as exc:
+            log.exception("%s failed", args.command)
+            where = f" (traceback in {args.log})" if args.log else ""
+            raise RunFailed(f"{type(exc).__name__}: {exc}{where}") from exc
+
+    return run
+
+
+def _register_pack(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "pack", help="build and relax one packing in LAMMPS (the workflow's rule pack)",
+        description="Place the spheres of one packing at random in a spherical wall, compress and relax "
+                    "them in LAMMPS (kappamap.simulate.run_packing). Writes state.dump, state.data and "
+                    "stage.json into the directory of --record, and the record itself: parameters, seed, "
+                    "protocol, LAMMPS version, the relaxation and the measured state.")
+    p.add_argument("parameters",
+                   help="the packing as one JSON object with the fields of kappamap.simulate.PackParams: "
+                        "n_atoms, k_n [lj pressure], phi, drag_ratio, seed, and optionally the simulation "
+                        "settings (gamma_n, protocol, fire, ...; their defaults otherwise)")
+    p.add_argument("--record", required=True, help="output packing record (pack.json)")
+    _add_run_options(p, lammps=True)
+    p.set_defaults(func=_logged(_cmd_pack))
+
+
+def _cmd_pack(args: argparse.Namespace, log: Any) -> int:
+    from kappamap.simulate import PackParams, run_packing, write_json
+
+    fields = _json_object(args.parameters, "parameters")
+    try:
+        params = PackParams(**fields)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"parameters: {exc}") from None
+    record_path = check_output_file(args.record)
+    lammps_log = check_output_file(args.lammps_log or record_path.parent / "log.lammps")
+    launcher, templates = _launcher(args), _templates(args)
+    log.info("packing %s (protocol %s) on %d rank(s): r_out = %r lj length, dt = %r lj time", params,
+             params.protocol, launcher.ranks, params.r_out, params.dt)
+    record = run_packing(params, out=record_path.parent, log=lammps_log, launcher=launcher, templates=templates)
+    pack = record["pack"]
+    log.info("relaxation: %d steps, stop: %s, converged = %s, static max force %.3g lj force, healthy = %s",
+             pack["steps"], pack["stop_reason"], pack["converged"], pack["final_max_force"], pack["healthy"])
+    write_json(record_path, record)
+    return 0
+
+
+def _register_inflate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "inflate", help="inflate the centre sphere of one packing and relax again (the workflow's rule inflate)",
+        description="Grow the centre sphere of a packing made by 'kappamap pack' and relax the packing again "
+                    "in LAMMPS (kappamap.simulate.run_inflation). Reads state.data and state.dump beside "
+                    "PACK_RECORD, writes state.dump and stage.json into the directory of --record, and the "
+                    "run record: the packing record with the inflation's relaxation, state and contact "
+                    "changes.")
+    p.add_argument("pack_record", metavar="PACK_RECORD", help="packing record (pack.json) of 'kappamap pack'")
+    p.add_argument("--inflation", type=float, required=True,
+                   help="growth of the centre sphere's radius [percent], in (0, 100)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="step limit of a damped-MD relaxation (default: the packing's)")
+    p.add_argument("--record", required=True, help="output run record (run.json)")
+    _add_run_options(p, lammps=True)
+    p.set_defaults(func=_logged(_cmd_inflate))
+
+
+def _cmd_inflate(args: argparse.Namespace, log: Any) -> int:
+    from kappamap.files import check_text_file
+    from kappamap.simulate import run_inflation, write_json
+
+    pack_path = check_text_file(args.pack_record, "packing record")
+    try:
+        pack_record = json.loads(pack_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{pack_path}: not a JSON record ({exc})") from None
+    if not isinstance(pack_record, dict) or "parameters" not in pack_record or "pack" not in pack_record:
+        raise InputError(f"{pack_path}: not a packing record of 'kappamap pack' (no parameters or pack)")
+    for name in ("state.data", "state.dump"):
+        check_text_file(pack_path.parent / name, f"packing {name} beside the record")
+    if not 0.0 < args.inflation < 100.0:
+        raise InputError(f"--inflation {args.inflation}: must lie in (0, 100) percent")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise InputError(f"--max-steps {args.max_steps}: must be at least 1")
+    record_path = check_output_file(args.record, [pack_path])
+    lammps_log = check_output_file(args.lammps_log or record_path.parent / "log.lammps")
+    launcher, templates = _launcher(args), _templates(args)
+    log.info("inflating by %s percent on %d rank(s)", args.inflation, launcher.ranks)
+    record = run_inflation(pack_record, args.inflation, pack_dir=pack_path.parent, out=record_path.parent,
+                           log=lammps_log, launcher=launcher, templates=templates, max_steps=args.max_steps)
+    infl = record["inflation"]
+    log.info("relaxation: %d steps, stop: %s, converged = %s, static max force %.3g lj force, "
+             "contacts changed %d", infl["steps"], infl["stop_reason"], infl["converged"],
+             infl["final_max_force"], infl["contacts_changed"])
+    write_json(record_path, record)
+    return 0
+
+
+def _register_analyse(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "analyse", help="profile, both fits, D2min and figure of one run (the workflow's rule analyse)",
+        description="Profile the radial displacement between the packing's and the run's dumps, fit both "
+                    "models, measure D2min and draw the run's figure (kappamap.analysis.analyse_run). "
+                    "Writes the profile (netCDF), the figure and the result record: the run record with "
+                    "the profile, the fits and the classification.")
+    p.add_argument("run_record", metavar="RUN_RECORD", help="run record (run.json) of 'kappamap inflate'")
+    p.add_argument("--before", required=True, help="dump of the packing (before inflation)")
+    p.add_argument("--after", required=True, help="dump of the run (after inflation and relaxation)")
+    p.add_argument("--profile", required=True, help="output profile (.nc)")
+    p.add_argument("--figure", required=True, help="output figure (.png)")
+    p.add_argument("--result", required=True, help="output result record (result.json)")
+    p.add_argument("--analysis", default="{}",
+                   help="options of kappamap.analysis.analyse_run as one JSON object, the keys of the "
+                        "workflow's analysis: section (shell_width [lj length], min_count, r_min, r_max, "
+                        "d2min_cutoff, radii, ...); default {}: their defaults")
+    _add_run_options(p, lammps=False)
+    p.set_defaults(func=_logged(_cmd_analyse))
+
+
+def _cmd_analyse(args: argparse.Namespace, log: Any) -> int:
+    import inspect
+
+    from kappamap.analysis import analyse_run
+    from kappamap.files import check_text_file, write_json
+
+    options = _json_object(args.analysis, "--analysis")
+    known = set(inspect.signature(analyse_run).parameters) - {"record", "before", "after", "profile_path",
+                                                              "figure_path"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise InputError(f"--analysis: unknown option(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    record_path = check_text_file(args.run_record, "run record")
+    try:
+        record = json.loads(record_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{record_path}: not a JSON record ({exc})") from None
+    if not isinstance(record, dict) or "inflation" not in record:
+        raise InputError(f"{record_path}: not a run record of 'kappamap inflate' (no inflation)")
+    inputs = [record_path, check_text_file(args.before, "before dump"), check_text_file(args.after, "after dump")]
+    outputs = [check_output_file(path, inputs) for path in (args.profile, args.figure, args.result)]
+    if len({p.resolve() for p in outputs}) < len(outputs):
+        raise InputError("--profile, --figure and --result must be three different files")
+    result = analyse_run(record, args.before, args.after, args.profile, args.figure, **options)
+    fit = result["fit"]
+    log.info("response %s: kappa = %s +- %s 1/lj length, delta_bic = %s", fit["response"], fit["kappa"],
+             fit["kappa_err"], fit["delta_bic"])
+    write_json(Path(args.result), result)
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_profile,
     _register_fit,
     _register_runs,
     _register_size_scaling,
-
-
     _register_paper_table,
+    _register_pack,
+    _register_inflate,
+    _register_analyse,
 ]
 
 
@@ -292,7 +549,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kappamap",
         description="kappamap: displacement profiles and model fits of inflation runs, "
-                    "and the run list of a sweep.",
+                    "the run list of a sweep, and the workflow's per-run steps (pack, inflate, analyse).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for register in SUBCOMMANDS:
@@ -304,11 +561,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``kappamap`` console script; returns the exit status.
 
     A bad input (missing, empty, binary or malformed file, impossible option)
-    prints one line ``kappamap: error: ...`` naming it and returns 2.
+    prints one line ``kappamap: error: ...`` naming it and returns 2.  A failed
+    per-run step (``pack``, ``inflate``, ``analyse``) prints the reason in one
+    line and returns 1; its traceback is in its ``--log``.
     """
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except RunFailed as exc:
+        print(f"kappamap {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
     except (InputError, OSError) as exc:
         message = str(exc) if isinstance(exc, InputError) else _os_message(exc)
         print(f"kappamap {args.command}: error: {message}", file=sys.stderr)

@@ -1,4 +1,5 @@
-# Analysis stage: displacement profile, both fits, and the per-run figure.
+# Analysis stage: displacement profile, both fits, and the per-run figure
+# (`kappamap analyse`, the package's console script: see simulate.smk).
 
 
 rule analyse:
@@ -24,6 +25,8 @@ rule analyse:
         mem_mb=1000,
         runtime=10,
     params:
-        analysis=config["analysis"],
-    script:
-        "../../scripts/analyse.py"
+        analysis=JsonOption(config["analysis"]),
+    shell:
+        "kappamap analyse {input.record:q} --before {input.before:q} --after {input.after:q}"
+        " --profile {output.profile:q} --figure {output.figure:q} --result {output.result:q}"
+        " --analysis {params.analysis:q} --log {log:q}"

@@ -8,6 +8,7 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
+from kappamap.cli import JsonOption, put_console_script_on_path
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
@@ -31,6 +32,8 @@ config["simulation"] = normalise_protocol(config["simulation"])
 
 WORKDIR = Path.cwd()
 LAMMPS_DIR = str(TEMPLATES)
+# the rules call the `kappamap` console script of the Python that runs Snakemake
+put_console_script_on_path()
 try:
     RUNS = run_table(config["sweep"], read_extra_points(config["extra_points"]))
 except InputError as error:
@@ -46,36 +49,40 @@ wildcard_constraints:
     inflation="[0-9.]+",
 
 
+# Per-job lookups are dict gets: these functions run once or twice for each of the
+# sweep's jobs while the DAG is built, where a pandas .loc costs about 0.1 ms.
+PACK_ROWS = PACKS.to_dict("index")
+RUN_ROWS = RUNS.to_dict("index")
+INFLATIONS = RUNS.groupby("pack_id")["inflation"].apply(list).to_dict()
+
+
 def pack_params(wildcards):
     """Packing parameters of one point (kappamap.simulate.PackParams), as stored in its record."""
     try:
-        row = PACKS.loc[wildcards.point]
+        row = PACK_ROWS[wildcards.point]
     except KeyError:
         raise ValueError(f"{wildcards.point} is not a point of the configured sweep")
-    return asdict(PackParams.from_config(row, config["simulation"]))
+    return JsonOption(asdict(PackParams.from_config(row, config["simulation"])))
 
 
 @cache
 def _expected_seconds(point, inflation=None):
-    row = PACKS.loc[point]
+    row = PACK_ROWS[point]
     sim = config["simulation"]
     return expected_seconds(
-        int(row.n_atoms),
-        float(row.k_n),
-        float(row.phi),
+        int(row["n_atoms"]),
+        float(row["k_n"]),
+        float(row["phi"]),
         inflation,
         compress_time=float(sim["compress_time"]),
         gamma_n=float(sim["gamma_n"]),
     )
 
 
-INFLATIONS = RUNS.groupby("pack_id")["inflation"].apply(list).to_dict()
-
-
 def pack_priority(wildcards):
     """Priority of a packing: the expected seconds of it and its inflations (longest chains first)."""
     point = wildcards.point
-    if point not in PACKS.index:
+    if point not in PACK_ROWS:
         return 0
     return _expected_seconds(point) + sum(
         _expected_seconds(point, i) for i in INFLATIONS[point]
@@ -93,20 +100,20 @@ def inflate_priority(wildcards):
 def inflation_value(wildcards):
     """Inflation [percent] of a run, from the sweep table."""
     return float(
-        RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"].inflation
+        RUN_ROWS[f"{wildcards.point}/inflation~{wildcards.inflation}"]["inflation"]
     )
 
 
 def run_labels(wildcards):
     """Labels of a run's figure in the Snakemake report: its parameters, with units."""
-    row = RUNS.loc[f"{wildcards.point}/inflation~{wildcards.inflation}"]
+    row = RUN_ROWS[f"{wildcards.point}/inflation~{wildcards.inflation}"]
     return {
-        "N": str(int(row.n_atoms)),
-        "k_n [lj pressure]": f"{row.k_n:g}",
-        "phi": f"{row.phi:g}",
-        "drag ratio": f"{row.drag_ratio:g}",
-        "inflation [%]": f"{row.inflation:g}",
-        "seed": str(int(row.seed)),
+        "N": str(int(row["n_atoms"])),
+        "k_n [lj pressure]": f"{row['k_n']:g}",
+        "phi": f"{row['phi']:g}",
+        "drag ratio": f"{row['drag_ratio']:g}",
+        "inflation [%]": f"{row['inflation']:g}",
+        "seed": str(int(row["seed"])),
     }
 
 
@@ -115,7 +122,9 @@ def lammps_resources(kind):
 
     Locally `threads` (= ranks) reserves the cores.  Under SLURM each rank is one
     task with one CPU; with more than one rank the `mpi` resource makes the
-    executor start the script itself, which then launches the ranks with srun.
+    executor start the command itself, which then launches the ranks with srun.
+    `lammps_mpi` and `lammps_omp_threads` pass config "lammps" to the command:
+    as resources, unlike params, a change of them reruns nothing.
     """
     ranks = config["lammps"]["ranks"]
     resources = {
@@ -123,6 +132,8 @@ def lammps_resources(kind):
         "runtime": config["resources"][f"{kind}_runtime"],
         "tasks": ranks,
         "cpus_per_task": max(1, config["lammps"]["omp_threads"]),
+        "lammps_mpi": config["lammps"]["mpi"],
+        "lammps_omp_threads": config["lammps"]["omp_threads"],
     }
     if ranks > 1:
         resources["mpi"] = "srun"

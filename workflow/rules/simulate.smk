@@ -1,9 +1,12 @@
 # Simulation stage: one packing per point, one inflation per run, relaxed with
 # config simulation.protocol (templates: kappamap/templates, package data).
-# How LAMMPS is launched (config "lammps") is read by the scripts, not passed as
-# params, so that changing it triggers no rerun.  Resources: `threads` = ranks
-# reserves the cores locally; under SLURM one task per rank (tasks, cpus_per_task),
-# and `mpi` makes the executor start the script itself, which launches the ranks.
+# Each rule calls the package's console script (`kappamap pack`, `kappamap inflate`):
+# a script: directive would cost Snakemake a read of the script for every job of
+# the DAG.  How LAMMPS is launched (config "lammps") comes from threads and
+# resources, not params, so that changing it triggers no rerun.  Resources:
+# `threads` = ranks reserves the cores locally; under SLURM one task per rank
+# (tasks, cpus_per_task), and `mpi` makes the executor start the command itself,
+# which launches the ranks.
 # Priorities are the expected seconds (kappamap.sweep.expected_seconds): the longest
 # chains start first, and the short inflations and analyses fill the cores at the end.
 
@@ -15,7 +18,7 @@ rule pack:
         record=f"{RUN_ROOT}/{{point}}/pack/pack.json",
     log:
         lammps=f"{RUN_ROOT}/{{point}}/pack/log.lammps",
-        script=f"{RUN_ROOT}/{{point}}/pack/pack.log",
+        kappamap=f"{RUN_ROOT}/{{point}}/pack/pack.log",
     priority: pack_priority
     conda:
         "../../envs/kappamap.yaml"
@@ -25,8 +28,10 @@ rule pack:
     params:
         pack=pack_params,
         lammps_dir=LAMMPS_DIR,
-    script:
-        "../../scripts/pack.py"
+    shell:
+        "kappamap pack {params.pack:q} --record {output.record:q}"
+        " --templates {params.lammps_dir:q} --lammps-log {log.lammps:q} --log {log.kappamap:q}"
+        " --ranks {threads} --mpi {resources.lammps_mpi} --omp-threads {resources.lammps_omp_threads}"
 
 
 rule inflate:
@@ -39,7 +44,7 @@ rule inflate:
         record=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/run.json",
     log:
         lammps=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/log.lammps",
-        script=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/inflate.log",
+        kappamap=f"{RUN_ROOT}/{{point}}/inflation~{{inflation}}/inflate.log",
     priority: inflate_priority
     conda:
         "../../envs/kappamap.yaml"
@@ -50,5 +55,8 @@ rule inflate:
         inflation=inflation_value,
         max_steps=config["simulation"]["max_steps_inflate"],
         lammps_dir=LAMMPS_DIR,
-    script:
-        "../../scripts/inflate.py"
+    shell:
+        "kappamap inflate {input.record:q} --inflation {params.inflation} --max-steps {params.max_steps}"
+        " --record {output.record:q}"
+        " --templates {params.lammps_dir:q} --lammps-log {log.lammps:q} --log {log.kappamap:q}"
+        " --ranks {threads} --mpi {resources.lammps_mpi} --omp-threads {resources.lammps_omp_threads}"
