@@ -145,3 +145,16 @@ def test_json_option_formats_as_json_and_records_as_a_dict():
     assert repr(option) == repr(value)  # Snakemake's params fingerprint: no rerun
     with pytest.raises(ValueError):
         str(JsonOption({"x": float("nan")}))
+
+
+def test_rules_find_the_console_script_of_snakemakes_python(monkeypatch):
+    import os
+    import shutil
+
+    from kappamap.cli import put_console_script_on_path
+
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    put_console_script_on_path()
+    put_console_script_on_path()
+    assert shutil.which("kappamap") == str(KAPPAMAP)
+    assert os.environ["PATH"] == f"{KAPPAMAP.parent}:/usr/bin:/bin"
