@@ -2,6 +2,7 @@
 import json
 from dataclasses import asdict
 from functools import cache
+import gc
 import os
 from pathlib import Path
 
@@ -12,7 +13,6 @@ from kappamap.cli import JsonOption, put_console_script_on_path
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
-from kappamap.sizescaling import MIN_SIZES
 from kappamap.sweep import (
     PACK_KEYS,
     expected_seconds,
@@ -24,6 +24,11 @@ from kappamap.sweep import (
 from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 
 min_version("9.0")
+
+# Building the DAG of a large sweep allocates millions of small objects that all live
+# until Snakemake exits; with Python's default thresholds the cyclic garbage collector
+# rescans the whole heap again and again while they are made (docs/performance.md).
+gc.set_threshold(100_000, 50, 100)
 
 
 validate(config, schema=str(SCHEMA), set_default=True)
@@ -211,7 +216,12 @@ def missing_run_outputs(wildcards):
 
 def size_scaling_targets():
     """The size-scaling outputs, when the sweep has at least kappamap.sizescaling.MIN_SIZES sizes."""
-    if RUNS.n_atoms.nunique() < MIN_SIZES:
+    sizes = RUNS.n_atoms.nunique()
+    if sizes < 2:  # no scaling with one size: spare every call the import of scipy.stats
+        return []
+    from kappamap.sizescaling import MIN_SIZES
+
+    if sizes < MIN_SIZES:
         return []
     return [
         "results/size_scaling.nc",

@@ -1,4 +1,7 @@
 # Phase map: every run's result combined by its coordinates, seed ensembles, figures, report.
+# These rules keep script: adapters (scripts/), unlike the per-run rules: each is one job
+# per sweep, so reading its script costs the DAG nothing, and phase_map hands the whole
+# validated config to kappamap.phasemap.build_phase_map, which a command line would not.
 
 
 rule phase_map:
