@@ -217,7 +217,8 @@ def missing_run_outputs(wildcards):
 def size_scaling_targets():
     """The size-scaling outputs, when the sweep has at least kappamap.sizescaling.MIN_SIZES sizes."""
     sizes = RUNS.n_atoms.nunique()
-    if sizes < 2:  # no scaling with one size: spare every call the import of scipy.stats
+    # no scaling with one size: spare every call the import of scipy.stats
+    if sizes < 2:
         return []
     from kappamap.sizescaling import MIN_SIZES
 
