@@ -77,6 +77,24 @@ def binomial(k: int, n: int) -> dict:
             "err": math.sqrt(p * (1 - p) / n) if n else math.nan}
 
 
+def rate_by_run(fits: list[dict], hit) -> dict:
+    """Binomial rate of ``hit`` over ``fits``, and its error with the run as the unit.
+
+    The surrogates of one run share its residual, so they are not independent: the
+    between-run error (standard deviation of the per-run rates over sqrt(runs)) is the
+    honest one when hits cluster in a few runs.
+    """
+    out = binomial(sum(bool(hit(f)) for f in fits), len(fits))
+    per_run = collections.defaultdict(list)
+    for f in fits:
+        per_run[f["run"]].append(bool(hit(f)))
+    rates = np.array([np.mean(v) for v in per_run.values()])
+    out["runs"] = len(rates)
+    out["runs_with_hits"] = int(np.sum(rates > 0))
+    out["err_between_runs"] = float(np.std(rates, ddof=1) / math.sqrt(len(rates))) if len(rates) > 1 else math.nan
+    return out
+
+
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -188,7 +206,7 @@ def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: floa
     for name, fs in by_truth.items():
         resp = collections.Counter(f["response"] for f in fs)
         entry = {"n": len(fs), "responses": dict(resp),
-                 "anomalous": binomial(resp.get("anomalous", 0), len(fs))}
+                 "anomalous": rate_by_run(fs, lambda f: f["response"] == "anomalous")}
         if name != "classical":
             k = fs[0]["kappa_true"]
             cov = [f["kappa_lo"] <= k <= f["kappa_hi"] for f in fs
@@ -204,11 +222,9 @@ def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: floa
     scan = []
     for t in THRESHOLDS:
         row = {"delta_bic_threshold": t,
-               "false_anomalous": binomial(sum(called(f, t) for f in by_truth["classical"]),
-                                           len(by_truth["classical"]))}
+               "false_anomalous": rate_by_run(by_truth["classical"], lambda f: called(f, t))}
         for k in KAPPAS:
-            fs = by_truth[f"kappa={k:g}"]
-            row[f"power_kappa={k:g}"] = binomial(sum(called(f, t) for f in fs), len(fs))
+            row[f"power_kappa={k:g}"] = rate_by_run(by_truth[f"kappa={k:g}"], lambda f: called(f, t))
         scan.append(row)
     proposed = next((r["delta_bic_threshold"] for r in scan
                      if r["false_anomalous"]["rate"] <= TARGET_FALSE_ANOMALOUS), None)
@@ -242,7 +258,9 @@ def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: floa
     print("surrogate / seed shell-mean variance (plain flips):",
           np.round(surrogate_check["surrogate_plain_flips_over_seed"], 2))
     for name, e in rates.items():
-        print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),
+        print(name, e["responses"], "anomalous %.3f +- %.3f (binomial), +- %.3f (between runs; %d of %d runs)" % (
+                  e["anomalous"]["rate"], e["anomalous"]["err"], e["anomalous"]["err_between_runs"],
+                  e["anomalous"]["runs_with_hits"], e["anomalous"]["runs"]),
               ("coverage %.3f +- %.3f" % (e["coverage"]["rate"], e["coverage"]["err"])) if "coverage" in e else "")
     for r in scan:
         print(f"delta_bic > {r['delta_bic_threshold']:>4g}: false anomalous {r['false_anomalous']['rate']:.3f}  "

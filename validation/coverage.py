@@ -57,6 +57,14 @@ def parse_block(text: str) -> int | None:
     return None if text.strip().lower() == "none" else int(text)
 
 
+def padded(rows: list[np.ndarray]) -> np.ndarray:
+    """Rows of unequal length (runs whose r_out differ have different shell counts) as one NaN-padded array."""
+    out = np.full((len(rows), max(len(r) for r in rows)), np.nan)
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
+
+
 def fit_row(fr, kappa_true: float, **extra) -> dict:
     return {"kappa_true": kappa_true, "response": fr.response, "delta_bic": fr.delta_bic, "kappa": fr.kappa,
             "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
@@ -307,15 +315,20 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "seed_scatter_share_along_dilation": dilation_share,
         "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
+        # the n deviations of a point sum to zero: n - 1 independent ones (each used with both signs)
+        "seed_scatter_independent_deviations": int(sum(len(s) - 1 for s in points.values())),
         "shell_correlation": {**corr, "lags": list(LAGS), "chosen_block_on_fold0": chosen,
                               "mismatch": {b: {f"fold{f}": mismatch(b, f) for f in (0, 1)}
                                            for b in corr["surrogates"]}},
         "surrogate_stated_variance_over_real_run": {
-            "per_shell_median": np.nanmedian(np.array(stated_ratio), axis=0).tolist() if stated_ratio else [],
+            "per_shell_median": np.nanmedian(padded(stated_ratio), axis=0).tolist() if stated_ratio else [],
             "note": "the surrogate's own d_r_sem**2 over that of the real run it was made from (shells from r = 0)"},
         "surrogates": {b: report(fs) for b, fs in sur_fits.items()},
         "surrogates_chosen_block_out_of_fold": report([f for f in sur_fits[chosen] if f["fold"] == 1]),
         "seed_scatter_single": report(seed_fits),
+        "seed_scatter_single_false_anomalous_by_point": {
+            pt: sum(f["response"] == "anomalous" for f in seed_fits if f["kappa_true"] == 0 and f["point"] == pt)
+            for pt in sorted({f["point"] for f in seed_fits})},
         "seed_scatter_joint": report(joint_fits),
         "notes": ("seed-scatter single fits use each deviation with both signs (2 fits per seed and truth); "
                   "joint fits draw random signs per seed, so replicas of one point are not independent: "
