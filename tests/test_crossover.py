@@ -106,3 +106,26 @@ def test_the_batched_bootstrap_fit_equals_the_single_fit_row_by_row():
         a1, b1 = logistic_fit(x[row], y[row], ridge=1e-3)
         assert a[row] == pytest.approx(a1, abs=1e-7)
         assert b[row] == pytest.approx(b1, abs=1e-7)
+
+
+def test_the_table_of_interleaved_curves_equals_each_curve_fitted_alone():
+    from kappamap.crossover import crossover_table
+
+    rng = np.random.default_rng(5)
+    curves = [((2000, k_n, 10.0), p_star) for k_n, p_star in ((1e3, 1e-3), (1e4, 3e-3), (1e5, 1e-4))]
+    pressure, anomalous, curve, point = [], [], [], []
+    for key, p_star in curves:
+        p, y = _draw(rng, p_star=p_star, n_seeds=5, n_points=6)
+        pressure += list(p)
+        anomalous += list(y)
+        curve += [key] * len(p)
+        point += [(key, float(v)) for v in p]
+    order = rng.permutation(len(pressure))  # the runs of the curves interleaved, as read from disk
+    shuffled = [[seq[i] for i in order] for seq in (pressure, anomalous, curve, point)]
+    table = crossover_table(*shuffled, n_boot=200)
+    assert [key for key, _ in table] == sorted(key for key, _ in curves)
+    for key, result in table:
+        rows = [i for i, c in enumerate(shuffled[2]) if c == key]
+        alone = crossover_pressure(np.array(shuffled[0])[rows], np.array(shuffled[1])[rows],
+                                   np.array([hash(shuffled[3][i]) for i in rows]), n_boot=200)
+        assert result == alone

@@ -327,9 +327,12 @@ def crossover_table(pressure: ArrayLike, anomalous: ArrayLike, curve: list[tuple
     """
     p = np.asarray(pressure, dtype=float)
     y = np.asarray(anomalous, dtype=bool)
+    rows_of: dict[tuple, list[int]] = {}
+    for i, c in enumerate(curve):  # one pass, the runs of each curve in their input order
+        rows_of.setdefault(c, []).append(i)
     out = []
-    for key in sorted(set(curve)):
-        rows = [i for i, c in enumerate(curve) if c == key]
+    for key in sorted(rows_of):
+        rows = rows_of[key]
         labels = np.array([hash(point[i]) for i in rows])
         out.append((key, crossover_pressure(p[rows], y[rows], labels, **options)))
     return out

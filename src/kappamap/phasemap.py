@@ -142,7 +142,9 @@ def fit_options(analysis: Mapping[str, Any] | None) -> dict[str, Any]:
 def _get(record: Mapping[str, Any], path: tuple[str, ...]) -> Any:
     value: Any = record
     for key in path:
-        if not isinstance(value, Mapping) or key not in value:
+        # records parsed from JSON are plain dicts: test their type directly, as the generic
+        # Mapping check costs more than the lookup (about 10^6 lookups per 10^4 records)
+        if (type(value) is not dict and not isinstance(value, Mapping)) or key not in value:
             return None
         value = value[key]
     return value
@@ -296,7 +298,9 @@ def ensemble_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int =
     r_mean_all = np.array([p.get("r_mean", p["r"]) for p in profiles], dtype=float)
     r_std_all = np.array([p.get("r_std", np.zeros(len(r))) for p in profiles], dtype=float)
     for p in profiles[1:]:
-        if len(p["r"]) != len(r) or not np.allclose(p["r"], r):
+        rp = np.asarray(p["r"], dtype=float)
+        # seeds of one point share their grid exactly: the equality test spares allclose's cost
+        if len(rp) != len(r) or not (np.array_equal(rp, r) or np.allclose(rp, r)):
             raise ValueError("profiles of one ensemble must share their shell grid")
     d = np.array([p["d_r"] for p in profiles], dtype=float)
     sem = np.array([p["d_r_sem"] for p in profiles], dtype=float)
@@ -620,7 +624,7 @@ def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
     """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from."""
     records = []
     for path in paths:
-        record = json.loads(Path(path).read_text())
+        record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
         record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
         records.append(record)
     return records
