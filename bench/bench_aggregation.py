@@ -68,6 +68,12 @@ def real_points(root: Path) -> list[list[dict]]:
     groups: dict = collections.defaultdict(list)
     for path in sorted(root.rglob("result.json")):
         rec = json.loads(path.read_text())
+        if "d_r_cov" not in rec.get("profile", {}):
+            # without it every joint fit falls back to diagonal errors (and looks for profile.nc):
+            # a different, cheaper computation than the one the benchmark is about
+            raise SystemExit(f"{path}: the record's profile has no shell covariance d_r_cov; re-analyse the "
+                             f"runs first (validation/reanalyse.py --runs RUNS_DIR --out NEW_DIR) and pass "
+                             f"NEW_DIR/runs as --records")
         key = json.dumps({k: v for k, v in rec["parameters"].items() if k != "seed"}, sort_keys=True) + str(
             rec["inflation"]["inflation_percent"])
         groups[key].append(rec)

@@ -242,25 +242,36 @@ def _logistic_fit_batch(x: NDArray, y: NDArray, ridge: float, max_iter: int = 50
         a0, b0 = _logistic_fit_batch(x[:1], y[:1], ridge, max_iter)
         beta[:, 0], beta[:, 1] = a0[0] + b0[0] * x0[:, 0], b0[0] * xs[:, 0]
     active = np.arange(x.shape[0])
+    u, yy, penalty = u_all, y, penalty_all  # the rows still iterating (copied only when some stop)
     for _ in range(max_iter):
-        u, yy, penalty, bet = u_all[active], y[active], penalty_all[active], beta[active]
-        eta = bet[:, :1] + bet[:, 1:] * u
-        prob = 0.5 * (1.0 + np.tanh(0.5 * eta))
-        weight = prob * (1.0 - prob)
+        bet = beta[active]
+        # the same arithmetic as prob = 0.5 (1 + tanh(0.5 (a + b u))) etc., in place: the
+        # (replicas, runs) temporaries, not the flops, dominate the bootstrap's cost
+        prob = bet[:, 1:] * u
+        prob += bet[:, :1]
+        prob *= 0.5
+        np.tanh(prob, out=prob)
+        prob += 1.0
+        prob *= 0.5
+        weight = 1.0 - prob
+        weight *= prob
         resid = yy - prob
         g0 = resid.sum(axis=1)
-        g1 = (resid * u).sum(axis=1) - penalty * bet[:, 1]
+        resid *= u
+        g1 = resid.sum(axis=1) - penalty * bet[:, 1]
         h00 = weight.sum(axis=1) + 1e-12
-        wu = weight * u
-        h01 = wu.sum(axis=1)
-        h11 = (wu * u).sum(axis=1) + penalty + 1e-12
+        weight *= u  # weight u
+        h01 = weight.sum(axis=1)
+        weight *= u  # weight u^2
+        h11 = weight.sum(axis=1) + penalty + 1e-12
         det = h00 * h11 - h01 * h01
         step = np.stack([(h11 * g0 - h01 * g1) / det, (h00 * g1 - h01 * g0) / det], axis=1)
         beta[active] = bet + step
         moving = np.max(np.abs(step), axis=1) >= 1e-10
         if not moving.any():
             break
-        active = active[moving]
+        if not moving.all():
+            active, u, yy, penalty = active[moving], u[moving], yy[moving], penalty[moving]
     b = beta[:, 1] / xs[:, 0]
     a = beta[:, 0] - b * x0[:, 0]
     return a, b
