@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import xarray as xr
+from xarray.core import dtypes as xr_dtypes
 
 from . import __version__
 from .crossover import CROSSOVER_ATTRS, CURVE_DIMS, crossover_table
@@ -199,6 +200,41 @@ def record_row(record: Mapping[str, Any]) -> dict[str, Any]:
     return row
 
 
+def dataset_from_table(table: pd.DataFrame) -> xr.Dataset:
+    """``xarray.Dataset.from_dataframe(table)`` for a table on a MultiIndex, built in one step.
+
+    The same result (coordinates from the index levels, missing cells filled with
+    NaN after promoting the dtype, kept dtypes when no cell is missing), but all
+    variables are handed to one ``Dataset`` constructor: ``from_dataframe`` adds
+    them one by one, and every addition re-aligns and copies the whole dataset.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Unique MultiIndex (the dimensions); one column per variable.
+    """
+    idx = table.index
+    if not isinstance(idx, pd.MultiIndex) or not idx.is_unique or not table.columns.is_unique:
+        return xr.Dataset.from_dataframe(table)  # the general case, rare here
+    idx = idx.remove_unused_levels()
+    dims = tuple(idx.names)
+    shape = tuple(level.size for level in idx.levels)
+    indexer = tuple(idx.codes)
+    missing = int(np.prod(shape)) > len(idx)
+    data_vars = {}
+    for name, column in table.items():
+        values = np.asarray(column)
+        if missing:
+            dtype, fill_value = xr_dtypes.maybe_promote(values.dtype)
+            data = np.full(shape, fill_value, dtype)
+        else:
+            data = np.zeros(shape, values.dtype)
+        data[indexer] = values
+        data_vars[name] = (dims, data)
+    coords = {dim: (dim, np.asarray(level)) for dim, level in zip(dims, idx.levels)}
+    return xr.Dataset(data_vars, coords=coords)
+
+
 def _annotate(ds: xr.Dataset) -> xr.Dataset:
     for name, (units, long_name) in COORD_ATTRS.items():
         if name in ds.coords:
@@ -248,7 +284,7 @@ def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, A
     if duplicated.any():
         raise ValueError(f"two records share coordinates: {table.loc[duplicated, list(DIMS)].to_dict('records')[:3]}")
     versions = sorted(set(table.pop("lammps_version")))
-    ds = xr.Dataset.from_dataframe(table.set_index(list(DIMS)))
+    ds = dataset_from_table(table.set_index(list(DIMS)))
     for name in FLAGS:
         ds[name] = _flag_variable(ds[name].where(ds[name] >= 0), ["false", "true"], f"run {name}")
     ds["fitted"] = _flag_variable(ds["fitted"], ["false", "true"],
@@ -520,8 +556,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
                                "ensemble_count": ens["count"][i]})
     table = pd.DataFrame(rows).set_index(list(ENSEMBLE_DIMS))
     methods = sorted(set(table.pop("sem_method")))
-    ds = xr.Dataset.from_dataframe(table)
-    shells = xr.Dataset.from_dataframe(pd.DataFrame(shell_rows).set_index([*ENSEMBLE_DIMS, "shell"]))
+    ds = dataset_from_table(table)
+    shells = dataset_from_table(pd.DataFrame(shell_rows).set_index([*ENSEMBLE_DIMS, "shell"]))
     ds = xr.merge([ds, shells])
     ds["response"] = _flag_variable(ds["response"], list(RESPONSE_CODES),
                                     "classified response of the joint fit of all seeds")
@@ -610,7 +646,7 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
                      "p_star_outside_fraction": result.outside_fraction, "p_star_reason": result.reason})
     if not rows:  # no run could be fitted
         return xr.Dataset()
-    ds = xr.Dataset.from_dataframe(pd.DataFrame(rows).set_index(list(CURVE_DIMS)))
+    ds = dataset_from_table(pd.DataFrame(rows).set_index(list(CURVE_DIMS)))
     for name, (units, long_name) in CROSSOVER_ATTRS.items():
         ds[name].attrs.update(units=units, long_name=long_name)
     for name in ("p_star_lo", "p_star_hi"):
