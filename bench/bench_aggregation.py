@@ -11,9 +11,12 @@ map (``build_phase_map``, written to netCDF), and the summary
 (``build_summary``: 1250 joint fits of 8 seeds and the crossovers), with a
 per-stage breakdown of the summary.  Target: 10 s and 1 GiB in all.
 
-    .venv/bin/python bench/bench_aggregation.py --records RUNS_DIR [--points 1250] [--seeds 8]
+    .venv/bin/python bench/bench_aggregation.py --records RUNS_DIR [--points 1250] [--seeds 8] [--tries 3]
 
-Prints the figures and merges them into bench/results/workflow.json.
+RUNS_DIR holds records with their covariances (``validation/reanalyse.py`` makes
+them from older runs).  Each try is a fresh process on the same records; the
+median try's figures are reported, with every try's total.  Prints the figures
+and merges them into bench/results/workflow.json.
 """
 
 from __future__ import annotations
@@ -102,16 +105,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=int, default=1250)
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--output", type=Path, default=OUT)
+    ap.add_argument("--tries", type=int, default=3, help="fresh processes timed; the median try is reported")
     args = ap.parse_args(argv)
     points = real_points(args.records)
     with tempfile.TemporaryDirectory() as tmp:
         n = write_records(Path(tmp), points, args.points, args.seeds)
         load_before = os.getloadavg()
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        proc = subprocess.run([sys.executable, "-c", AGGREGATE, tmp], check=True, capture_output=True, text=True,
-                              env=env)
-        result = json.loads(proc.stdout.strip().splitlines()[-1])
+        results = []
+        for _ in range(max(1, args.tries)):
+            proc = subprocess.run([sys.executable, "-c", AGGREGATE, tmp], check=True, capture_output=True,
+                                  text=True, env=env)
+            results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        result = sorted(results, key=lambda r: r["total_s"])[len(results) // 2]
     figures = {f"aggregate_{k}": v for k, v in result.items()} | {
+        "aggregate_tries_total_s": [r["total_s"] for r in results],
+        "aggregate_tries_peak_rss_mib": [r["peak_rss_mib"] for r in results],
         "aggregate_records_source": f"{sum(map(len, points))} real records in {len(points)} points, "
                                     f"copied to {args.points} points x {args.seeds} seeds",
         "aggregate_records_written": n, "aggregate_load_average_before": list(load_before),
