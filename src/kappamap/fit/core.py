@@ -62,6 +62,8 @@ __all__ = ["ProfileInput", "fit_profile", "fit_joint", "fit_dataset", "profile_i
 _NAN = math.nan
 #: two-sided probability of one standard deviation of a normal law
 ONE_SIGMA = 0.6826894921370859
+#: fewest leave-one-seed-out refits from which the jackknife interval is made
+MIN_SEEDS_JACKKNIFE = 3
 _RULE_FIELDS = {f.name for f in fields(DecisionRule)}
 
 
@@ -364,7 +366,7 @@ def _jackknife_interval(res: FitResult, signed: NDArray[np.float64]) -> None:
     truths, the jackknife 0.53-0.67.
     """
     n = len(signed)
-    if n < MIN_SEEDS_DILATION or not np.all(np.isfinite(signed)):
+    if n < MIN_SEEDS_JACKKNIFE or not np.all(np.isfinite(signed)):
         return
     sd = math.sqrt((n - 1) / n * float(np.sum((signed - signed.mean()) ** 2)))
     res.kappa_jackknife_err = sd

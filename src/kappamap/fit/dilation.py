@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -133,5 +133,4 @@ def with_dilation_variance(blocks: Sequence[Block], tau2: float) -> list[Block]:
     """
     if not (math.isfinite(tau2) and tau2 > 0):
         return list(blocks)
-    return [Block(x=b.x, spread=b.spread, y=b.y, whiten=b.whiten, nuisance=b.nuisance,
-                  random_effect=(b.whiten(b.x), float(tau2))) for b in blocks]
+    return [replace(b, random_effect=(b.whiten(b.x), float(tau2))) for b in blocks]
