@@ -168,17 +168,21 @@ def test_summary_classes_fractions_and_flags():
         assert summary[name].attrs["units"], name
 
 
-def _brute_force(profiles, r_out, r_in, tau2=float("nan")):
+def _brute_force(profiles, r_out, r_in, tau2=float("nan"), scale_shells=False):
     """Reference search: the same profile chi2 on a grid 8x finer, scipy's bounded minimiser around
     every grid minimum, and brentq for the interval ends (tolerances 1e-12); ``tau2`` the between-seed
-    dilation variance (NaN: none)."""
+    dilation variance (NaN: none); ``scale_shells`` the per-shell error scale from the seeds."""
     from scipy.optimize import brentq, minimize_scalar
 
     from kappamap.fit import search
     from kappamap.fit.core import _blocks
     from kappamap.fit.dilation import with_dilation_variance
+    from kappamap.fit.shellscatter import shell_scatter, with_shell_scale
 
-    blocks = with_dilation_variance(_blocks(profiles, r_out, r_in, r_out, 10, 1e-3)[0], tau2)
+    blocks = _blocks(profiles, r_out, r_in, r_out, 10, 1e-3)[0]
+    if scale_shells:
+        blocks = with_shell_scale(blocks, shell_scatter(blocks, r_out).per_block)
+    blocks = with_dilation_variance(blocks, tau2)
     problem = search.Problem(blocks=blocks, r_out=r_out)
     lo2, hi2 = search.default_bounds([b.x for b in blocks])
     grid = np.union1d(np.linspace(-math.sqrt(-lo2), math.sqrt(hi2), 8 * int(math.ceil(
@@ -218,8 +222,9 @@ def test_fast_search_equals_brute_force_on_real_profiles():
     r_out, r_in = data["runs"][0]["profile"]["r_out"], data["runs"][0]["profile"]["r_in"]
     for group in [[p] for p in profiles] + [profiles]:
         fit = fit_joint(group, r_out, r_in)
-        s_best, s_lo, s_hi, c_best = _brute_force(group, r_out, r_in, fit.dilation_tau2)
+        s_best, s_lo, s_hi, c_best = _brute_force(group, r_out, r_in, fit.dilation_tau2, len(group) > 1)
         assert (fit.dilation_tau2 > 0) if len(group) > 1 else math.isnan(fit.dilation_tau2)
+        assert (fit.shell_scale_max > 1) if len(group) > 1 else math.isnan(fit.shell_scale_max)
         assert fit.chi2_screened == pytest.approx(c_best, rel=1e-9, abs=1e-9)
         assert math.copysign(fit.kappa, fit.kappa2) == pytest.approx(s_best, abs=1e-6)
         assert fit.kappa_interval_at_bound == (s_lo is None or s_hi is None)

@@ -137,12 +137,14 @@ def test_physical_mode_reproduces_the_saved_fits_of_real_runs():
     profiles = [profile_input(ds)[0] for ds in datasets]
     r_out, r_in = float(datasets[0].attrs["r_out"]), float(datasets[0].attrs["r_in"])
     # the references predate the leave-one-seed-out check, which can only relabel an
-    # anomalous or fast-decay call as undetermined, and the between-seed dilation variance:
-    # compare the fit itself without them
-    joint = fit_joint(profiles, r_out, r_in, leave_one_seed_out=False, dilation_scatter_variance=False).to_dict()
+    # anomalous or fast-decay call as undetermined, the between-seed dilation variance and the
+    # per-shell scale from the seeds' scatter: compare the fit itself without them
+    joint = fit_joint(profiles, r_out, r_in, leave_one_seed_out=False, dilation_scatter_variance=False,
+                      shell_scatter_variance=False).to_dict()
     bad = {k: (joint[k], ref["joint"][k]) for k in KEYS if not same(joint[k], ref["joint"][k])}
     assert not bad
-    checked = fit_joint(profiles, r_out, r_in, dilation_scatter_variance=False).to_dict()
+    checked = fit_joint(profiles, r_out, r_in, dilation_scatter_variance=False,
+                        shell_scatter_variance=False).to_dict()
     assert checked["response"] in (joint["response"], "undetermined")
     assert checked["kappa"] == pytest.approx(joint["kappa"], rel=1e-12)
 

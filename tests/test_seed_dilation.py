@@ -87,9 +87,11 @@ def test_dersimonian_laird_recovers_a_known_between_seed_variance():
 
 def test_jackknife_interval_covers_when_the_stated_errors_are_three_times_too_small():
     """Screened truth (kappa = 0.5), 8 seeds whose real noise is 3x their stated errors: the
-    profile-likelihood interval covers rarely; the jackknife over seeds covers about 68 %."""
+    profile-likelihood interval with the stated errors covers rarely; the jackknife over seeds
+    covers about 68 %; the profile-likelihood interval no longer under-covers once the per-shell
+    scale from the seeds' scatter (kappamap.fit.shellscatter) has scaled the errors up."""
     rng = np.random.default_rng(4)
-    pl, jk = [], []
+    pl, jk, scaled = [], [], []
     for _ in range(50):
         profiles = [_seed(rng, kappa2=0.25, noise_scale=3.0, amp=AMP * (1 + 0.1 * rng.standard_normal()))
                     for _ in range(8)]
@@ -97,8 +99,13 @@ def test_jackknife_interval_covers_when_the_stated_errors_are_three_times_too_sm
         assert fit.response == "anomalous" and fit.kappa_interval_method == "jackknife over seeds"
         jk.append(fit.kappa_lo <= 0.5 <= fit.kappa_hi)
         # the profile-likelihood interval of the same fit, without the leave-one-seed-out refits
-        plain = fit_joint(profiles, R_OUT, R_IN, inflate_errors=False, leave_one_seed_out=False)
+        plain = fit_joint(profiles, R_OUT, R_IN, inflate_errors=False, leave_one_seed_out=False,
+                          shell_scatter_variance=False)
         assert plain.kappa_interval_method == "profile likelihood" and math.isnan(plain.kappa_jackknife_err)
         pl.append(plain.kappa_lo <= 0.5 <= plain.kappa_hi)
+        rescaled = fit_joint(profiles, R_OUT, R_IN, inflate_errors=False, leave_one_seed_out=False)
+        assert rescaled.shell_scale_max > 4
+        scaled.append(rescaled.kappa_lo <= 0.5 <= rescaled.kappa_hi)
     assert np.mean(pl) < 0.45, np.mean(pl)
+    assert np.mean(scaled) >= 0.6, np.mean(scaled)  # measured 0.96: conservative, not under-covering
     assert 0.5 <= np.mean(jk) <= 0.85, np.mean(jk)

@@ -41,6 +41,14 @@ from common import find_runs, git_commit, point_label, point_of, write_results  
 HERE = Path(__file__).resolve().parent
 
 
+def fit_options(args: argparse.Namespace) -> dict:
+    """Options of the joint fits from the command line (the fit's defaults unless given)."""
+    options: dict = {"shell_scatter_variance": not args.no_shell_scatter}
+    if args.shell_prior_dof is not None:
+        options["shell_scatter_prior_dof"] = args.shell_prior_dof
+    return options
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
@@ -50,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="shells per block of independent sign flips (none: one sign per sector for all shells)")
     ap.add_argument("--replicas", type=int, default=8, help="joint surrogate ensembles per point and truth")
     ap.add_argument("--seed", type=int, default=20261216)
+    ap.add_argument("--shell-prior-dof", type=float, default=None,
+                    help="prior degrees of freedom of the per-shell error scale from the seeds (default: the fit's)")
+    ap.add_argument("--no-shell-scatter", action="store_true", help="joint fits without the per-shell error scale")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -83,7 +94,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
                     sur = surrogate(rd, residual, truth, edges, ro, rng, radial_block=block)
                     ds = profile_from_radial(sur, ro, slab_half_width=None, wall_exclusion=DEFAULT_WALL_EXCLUSION)
                     inputs.append(profile_input(ds)[0])
-                fr = fit_joint(inputs, r_out, r_in)
+                fr = fit_joint(inputs, r_out, r_in, **fit_options(args))
                 fits.append({"point": point_label(key), "truth": truth_name, "kappa_true": kappa, "response": fr.response,
                              "delta_bic": fr.delta_bic, "kappa": fr.kappa, "kappa2": fr.kappa2,
                              "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
@@ -117,6 +128,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
            "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "n_atoms": n_atoms, "points": len(points),
            "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
+           "fit_options": fit_options(args),
            "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}
     write_results(Path(args.out.format(n_atoms=n_atoms)), out)
     for name, e in rates.items():

@@ -70,6 +70,7 @@ def fit_row(fr, kappa_true: float, **extra) -> dict:
             "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
             "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr, "error_scale": fr.error_scale,
             "chi2_red_screened": fr.chi2_red_screened, "dilation_tau2": fr.dilation_tau2,
+            "shell_scale_max": fr.shell_scale_max,
             "kappa_jackknife_err": fr.kappa_jackknife_err, "n_seeds_used": fr.n_seeds_used, **extra}
 
 
@@ -160,6 +161,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="fit with (1) or without (0) a free dilation c r per seed (default: the fit's default)")
     ap.add_argument("--dilation-scatter", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the between-seed dilation variance (default: the fit's)")
+    ap.add_argument("--shell-scatter", choices=("0", "1", "default"), default="default",
+                    help="joint fits with (1) or without (0) the per-shell error scale from the seeds' scatter")
+    ap.add_argument("--shell-prior-dof", type=float, default=None,
+                    help="prior degrees of freedom of that scale (default: the fit's)")
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
     args = ap.parse_args(argv)
@@ -167,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
     if args.dilation_scatter != "default":
         FIT_OPTIONS["dilation_scatter_variance"] = args.dilation_scatter == "1"
+    if args.shell_scatter != "default":
+        FIT_OPTIONS["shell_scatter_variance"] = args.shell_scatter == "1"
+    if args.shell_prior_dof is not None:
+        FIT_OPTIONS["shell_scatter_prior_dof"] = args.shell_prior_dof
     blocks = [] if args.seed_scatter_only else [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()

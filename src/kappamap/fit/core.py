@@ -33,6 +33,8 @@ from scipy.stats import t as student_t
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
 from kappamap.fit.dilation import MIN_SEEDS_DILATION, dilation_scatter, with_dilation_variance
+from kappamap.fit.shellscatter import (MIN_SEEDS_SHELL_SCATTER, SHELL_SCATTER_PRIOR_DOF, shell_scatter,
+                                       with_shell_scale)
 from kappamap.fit.floating import (
     DELTA_BIC_ANOMALOUS_FLOATING,
     R_OUT_FLOAT_RANGE,
@@ -185,6 +187,8 @@ def fit_joint(
     cov_eigen_floor: float = COV_EIGEN_FLOOR,
     dilation_nuisance: bool = False,
     dilation_scatter_variance: bool = True,
+    shell_scatter_variance: bool = True,
+    shell_scatter_prior_dof: float = SHELL_SCATTER_PRIOR_DOF,
     leave_one_seed_out: bool = True,
     rule: DecisionRule | None = None,
     radii: str = "physical",
@@ -228,6 +232,17 @@ def fit_joint(
         estimated from the seeds' own scatter (default True; see
         :mod:`kappamap.fit.dilation`; ``dilation_tau2`` and
         ``dilation_q`` record it).  A common signal is not counted as scatter.
+    shell_scatter_variance : bool
+        With at least :data:`~kappamap.fit.shellscatter.MIN_SEEDS_SHELL_SCATTER`
+        fitted seeds, scale each shell's errors up where the seeds scatter
+        more than their stated errors allow (default True; see
+        :mod:`kappamap.fit.shellscatter`; ``shell_scale`` and
+        ``shell_scale_max`` record the variance factors).  It only ever
+        inflates, and a common signal is not counted as scatter.
+    shell_scatter_prior_dof : float
+        Degrees of freedom of the prior that keeps the factors near 1 when
+        the seeds are few (default
+        :data:`~kappamap.fit.shellscatter.SHELL_SCATTER_PRIOR_DOF`).
     leave_one_seed_out : bool
         With two or more fitted seeds, an "anomalous" (or "fast-decay") joint
         call must survive leaving out each seed in turn, else it becomes
@@ -292,6 +307,13 @@ def fit_joint(
         res.reason = "; ".join(dropped) if len(profiles) == 1 else (
             f"no seed has >= {MIN_SHELLS} usable shells: " + "; ".join(dropped))
         return res
+    if shell_scatter_variance and len(blocks) >= MIN_SEEDS_SHELL_SCATTER:
+        shells = shell_scatter(blocks, float(r_out), shell_scatter_prior_dof)
+        res.shell_scale_r, res.shell_scale = list(shells.r), list(shells.scale)
+        res.shell_scale_max = shells.max_scale
+        if shells.note:
+            res.notes = "; ".join(filter(None, [res.notes, shells.note]))
+        blocks = with_shell_scale(blocks, shells.per_block)
     if dilation_scatter_variance and not dilation_nuisance and len(blocks) >= MIN_SEEDS_DILATION:
         scatter = dilation_scatter(blocks, float(r_out))
         res.dilation_tau2, res.dilation_q = scatter.tau2, scatter.q
@@ -322,7 +344,8 @@ def fit_joint(
             shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
             cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
-            dilation_scatter_variance=dilation_scatter_variance, rule=decision))
+            dilation_scatter_variance=dilation_scatter_variance, shell_scatter_variance=shell_scatter_variance,
+            shell_scatter_prior_dof=shell_scatter_prior_dof, rule=decision))
     return res
 
 

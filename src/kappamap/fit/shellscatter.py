@@ -1,0 +1,229 @@
+"""Per-shell error scale of a joint fit, from the seeds' own scatter.
+
+Why
+---
+The within-run error model (:mod:`kappamap.shellnoise`) was calibrated on the
+seed scatter of one system size and protocol (N = 4000, damped MD;
+docs/error-model.md).  Elsewhere some shells scatter from seed to seed more
+than their stated errors allow: at N = 2000 (FIRE, k_n = 2e5, phi = 0.70) the
+three fitted shells next to the excluded wall layer of 2 of 8 seeds deviate
+by 7-12 stated sigma, and sign patterns of such deviations, added up by a
+joint fit, look like a common screening signal.  A point with several seeds
+measures that scatter itself, shell by shell, and this module turns it into
+a variance factor for each shell.
+
+The estimate
+------------
+Each seed ``i`` is fitted alone with its classical amplitude and a
+homogeneous dilation, ``a_i b_classical(r) + c_i r`` under its covariance
+``C_i``.  Its residual, divided by ``a_i``, is ``u_i`` with the stated
+standard error ``t_ik = sem_ik / a_i`` in shell ``k``.  A common signal
+(screening, the same in every seed up to the seed's amplitude) is the same in
+every ``u_i`` and cancels in the spread about the weighted mean ``u_bar_k``:
+
+    Q_k = sum_i w_ik (u_ik - u_bar_k)**2,  w_ik = 1 / t_ik**2,
+
+whose expectation under the stated errors is
+``E_k = sum_i V_ik - sum_i w_ik V_ik / sum_i w_ik`` with
+``V_ik = [L_i (I - P_i) L_i^T]_kk / sem_ik**2`` (``P_i`` the hat matrix of the
+seed's own fit; exact for fixed amplitudes).  ``rho_k = Q_k / E_k`` is 1 for
+correct errors, with ``nu_k = n_k - 1`` degrees of freedom.
+
+The factor never goes below 1, so the stated errors are a floor:
+
+    s_k = max(1, (prior_dof + nu_k rho_k) / (prior_dof + nu_k)),
+
+the posterior mean of the variance scale under a scaled inverse chi-square
+prior centred on 1 with ``prior_dof`` degrees of freedom.  The default is
+``prior_dof = 0``: the measured ratio as it is.  A prior of the error model's
+own accuracy where it was validated (about 30 % in variance, 26 degrees of
+freedom) was tried and rejected: on the seed scatter of the size study's
+N = 2000 points it left 16 of 96 joint nulls screened (4 of 96 with 0),
+because the error model is not that accurate at a size and protocol it was
+not calibrated on.  With 3 seeds, a shell whose stated errors are right has
+its variance inflated by 1.37 on average (the mean of
+``max(1, chi2_2 / 2)``): the price of not trusting the error model where it
+was not checked (docs/error-model.md gives the measured power).
+
+The covariance of seed ``i`` becomes ``S^1/2 C_i S^1/2`` (correlations kept).
+Shells are matched between seeds by radius (the seeds' shell grids may
+differ).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kappamap.fit.covariance import Whitener
+from kappamap.fit.search import Block, shell_basis
+
+__all__ = ["ShellScatter", "shell_scatter", "with_shell_scale", "MIN_SEEDS_SHELL_SCATTER",
+           "SHELL_SCATTER_PRIOR_DOF"]
+
+#: fewest fitted seeds from which a shell's scatter is measured.
+MIN_SEEDS_SHELL_SCATTER = 3
+#: degrees of freedom of the prior on the error model's variance scale (0: the seeds' ratio as measured).
+SHELL_SCATTER_PRIOR_DOF = 0.0
+
+
+@dataclass(frozen=True)
+class ShellScatter:
+    """Seed scatter of the shell means of a point, and the variance factors it implies.
+
+    Attributes
+    ----------
+    r : tuple of float
+        Radius of each matched shell (the mean over seeds) [lj length].
+    ratio : tuple of float
+        Observed over expected between-seed scatter, ``rho_k`` [dimensionless]; NaN
+        where fewer than :data:`MIN_SEEDS_SHELL_SCATTER` seeds have the shell.
+    dof : tuple of int
+        Degrees of freedom ``n_k - 1`` of each ratio.
+    scale : tuple of float
+        Variance factor ``s_k >= 1`` applied to the shell in every seed [dimensionless].
+    per_block : tuple of ndarray
+        The factor of each block's shells, shape (n_block,) each.
+    note : str
+        Why no amplitude normalisation was used, or empty.
+    """
+
+    r: tuple[float, ...]
+    ratio: tuple[float, ...]
+    dof: tuple[int, ...]
+    scale: tuple[float, ...]
+    per_block: tuple[NDArray[np.float64], ...]
+    note: str = ""
+
+    @property
+    def max_scale(self) -> float:
+        """Largest variance factor [dimensionless] (1 when nothing was inflated)."""
+        return float(max(self.scale, default=1.0))
+
+
+def _match_shells(xs: Sequence[NDArray[np.float64]]) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
+    """Cluster index of every block's shells (clusters split where radii are more than half a spacing apart)."""
+    spacings = np.concatenate([np.diff(x) for x in xs if len(x) > 1])
+    h = float(np.median(spacings)) if spacings.size else 1.0
+    flat = np.concatenate(xs)
+    order = np.argsort(flat, kind="stable")
+    cluster = np.empty(flat.size, dtype=np.int64)
+    cluster[order] = np.concatenate([[0], np.cumsum(np.diff(flat[order]) > 0.5 * h)])
+    centres = np.array([flat[cluster == c].mean() for c in range(int(cluster.max()) + 1)])
+    out, start = [], 0
+    for x in xs:
+        out.append(cluster[start:start + len(x)])
+        start += len(x)
+    return out, centres
+
+
+def _colour(w: Whitener, v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of the whitening: ``L v`` for whitened ``v`` of shape (n,) or (n, k) [lj length]."""
+    return w.sem[:, None] * v if w.chol is None and v.ndim == 2 else (w.sem * v if w.chol is None else w.chol @ v)
+
+
+def shell_scatter(blocks: Sequence[Block], r_out: float,
+                  prior_dof: float = SHELL_SCATTER_PRIOR_DOF) -> ShellScatter:
+    """Variance factor of every shell from the between-seed scatter of a point's seeds.
+
+    Parameters
+    ----------
+    blocks : sequence of Block
+        The point's whitened seed profiles (before any random effect).
+    r_out : float
+        Wall radius of the classical basis [lj length].
+    prior_dof : float
+        Degrees of freedom of the prior centred on the stated errors (>= 0;
+        0 takes the measured ratio as it is).
+
+    Returns
+    -------
+    ShellScatter
+        Factors of 1 for shells held by fewer than
+        :data:`MIN_SEEDS_SHELL_SCATTER` seeds and for a singular seed design.
+    """
+    clusters, centres = _match_shells([b.x for b in blocks])
+    n_c = len(centres)
+    u, t2, v = [], [], []
+    amps = []
+    for b in blocks:
+        design = np.column_stack([b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)), b.whiten(b.x)])
+        q, r = np.linalg.qr(design)
+        if np.min(np.abs(np.diag(r))) <= 1e-12 * max(1.0, float(np.abs(r).max())):
+            ones = tuple(np.ones(len(bb.x)) for bb in blocks)
+            return ShellScatter(tuple(centres), (math.nan,) * n_c, (0,) * n_c, (1.0,) * n_c, ones,
+                                "a seed's classical design is singular: no shell scatter estimated")
+        beta = np.linalg.solve(r, q.T @ b.y)
+        resid_w = b.y - q @ (q.T @ b.y)
+        proj = np.eye(len(b.x)) - q @ q.T
+        lc = _colour(b.whiten, np.eye(len(b.x)))  # L (n, n)
+        cov_res = lc @ proj @ lc.T
+        sem = b.whiten.sem
+        u.append(_colour(b.whiten, resid_w))
+        t2.append(sem ** 2)
+        v.append(np.diag(cov_res) / sem ** 2)
+        amps.append(float(beta[0]))
+    a = np.asarray(amps)
+    note = ""
+    if not (np.all(np.isfinite(a)) and np.all(a > 0)):
+        note = "a seed's classical amplitude is not positive: residuals not normalised by amplitude"
+        a = np.ones_like(a)
+    num = np.zeros(n_c)
+    sw, swu, swv, sv = np.zeros(n_c), np.zeros(n_c), np.zeros(n_c), np.zeros(n_c)
+    count = np.zeros(n_c, dtype=np.int64)
+    for ci, ui, ti, vi, ai in zip(clusters, u, t2, v, a):
+        w = ai ** 2 / ti  # 1 / (sem / a)^2
+        np.add.at(sw, ci, w)
+        np.add.at(swu, ci, w * ui / ai)
+        np.add.at(swv, ci, w * vi)
+        np.add.at(sv, ci, vi)
+        np.add.at(count, ci, 1)
+    with np.errstate(all="ignore"):
+        u_bar = swu / sw
+        for ci, ui, ti, ai in zip(clusters, u, t2, a):
+            np.add.at(num, ci, (ai ** 2 / ti) * (ui / ai - u_bar[ci]) ** 2)
+        expected = sv - swv / sw
+        ratio = np.where((count >= MIN_SEEDS_SHELL_SCATTER) & (expected > 0), num / expected, np.nan)
+    dof = np.maximum(count - 1, 0)
+    nu0 = max(0.0, float(prior_dof))
+    with np.errstate(all="ignore"):
+        post = (nu0 + dof * ratio) / (nu0 + dof)
+    scale = np.where(np.isfinite(ratio), np.maximum(1.0, post), 1.0)
+    per_block = tuple(scale[ci] for ci in clusters)
+    return ShellScatter(tuple(float(c) for c in centres), tuple(float(x) for x in ratio),
+                        tuple(int(d) for d in dof), tuple(float(s) for s in scale), per_block, note)
+
+
+def with_shell_scale(blocks: Sequence[Block], per_block: Sequence[NDArray[np.float64]]) -> list[Block]:
+    """The blocks with shell ``k``'s standard error times ``sqrt(s_k)`` (correlations kept).
+
+    Parameters
+    ----------
+    blocks : sequence of Block
+        Whitened seed profiles (without random effects).
+    per_block : sequence of ndarray
+        Variance factor of each block's shells, shape (n_block,) each (>= 1).
+
+    Returns
+    -------
+    list of Block
+        Blocks whose factors are all 1 are returned unchanged.
+    """
+    out = []
+    for b, s in zip(blocks, per_block):
+        s = np.asarray(s, dtype=float)
+        if np.all(s == 1.0):
+            out.append(b)
+            continue
+        f = np.sqrt(s)
+        old = b.whiten
+        chol = None if old.chol is None else f[:, None] * old.chol
+        new = Whitener(sem=old.sem * f, chol=chol)
+        y = new(_colour(old, b.y))
+        nuisance = None if b.nuisance is None else new(_colour(old, np.asarray(b.nuisance)).T).T
+        out.append(replace(b, y=y, whiten=new, nuisance=nuisance))
+    return out
