@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import math
 import sys
 import time
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="shells per block of independent sign flips (none: one sign per sector for all shells)")
     ap.add_argument("--replicas", type=int, default=8, help="joint surrogate ensembles per point and truth")
     ap.add_argument("--seed", type=int, default=20261216)
+    ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--shell-prior-dof", type=float, default=None,
                     help="prior degrees of freedom of the per-shell error scale from the seeds (default: the fit's)")
     ap.add_argument("--no-shell-scatter", action="store_true", help="joint fits without the per-shell error scale")
@@ -67,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
     by_n: dict = collections.defaultdict(lambda: collections.defaultdict(list))
     for run_dir in find_runs(args.runs):
+        if args.n_atoms and int(json.loads((run_dir / "run.json").read_text())["parameters"]["n_atoms"]) not in args.n_atoms:
+            continue
         record, rd = load_run(run_dir)
         r_out = float(record["derived"]["r_out"])
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
