@@ -171,17 +171,17 @@ def test_summary_classes_fractions_and_flags():
 def _brute_force(profiles, r_out, r_in, tau2=float("nan"), scale_shells=False):
     """Reference search: the same profile chi2 on a grid 8x finer, scipy's bounded minimiser around
     every grid minimum, and brentq for the interval ends (tolerances 1e-12); ``tau2`` the between-seed
-    dilation variance (NaN: none); ``scale_shells`` the per-shell error scale from the seeds."""
+    dilation variance (NaN: none); ``scale_shells`` adds the between-seed variance of each shell."""
     from scipy.optimize import brentq, minimize_scalar
 
     from kappamap.fit import search
     from kappamap.fit.core import _blocks
     from kappamap.fit.dilation import with_dilation_variance
-    from kappamap.fit.shellscatter import shell_scatter, with_shell_scale
+    from kappamap.fit.shellscatter import shell_scatter, with_shell_variance
 
     blocks = _blocks(profiles, r_out, r_in, r_out, 10, 1e-3)[0]
     if scale_shells:
-        blocks = with_shell_scale(blocks, shell_scatter(blocks, r_out).per_block)
+        blocks = with_shell_variance(blocks, shell_scatter(blocks, r_out).added)
     blocks = with_dilation_variance(blocks, tau2)
     problem = search.Problem(blocks=blocks, r_out=r_out)
     lo2, hi2 = search.default_bounds([b.x for b in blocks])

@@ -113,9 +113,10 @@ def _joint_null_calls(points, rng, patterns: int, **options) -> tuple[int, int]:
 def test_joint_fit_of_seeds_is_not_fooled_by_their_dilation_scatter():
     """The two points of the N = 4000 seed-scatter sweep whose joint nulls gave the most false screening
     calls (tests/data): 8 real seeds each, their deviations with random signs on a classical truth.
-    Without the between-seed dilation variance (and the leave-one-seed-out check) the joint fit calls
-    most of these nulls screened (18-20 of 24 for three random sign sets), each check alone about half
-    (12-14), both together (the default) 0-3."""
+    Without the between-seed dilation variance, the between-seed shell variance and the
+    leave-one-seed-out check the joint fit calls most of these nulls screened (18-20 of 24 for three
+    random sign sets), the dilation variance or the check alone about half (12-14), the shell
+    variance alone 7, all together (the default) 0-3."""
     points = []
     for point in json.loads(DILATION_DATA.read_text())["points"]:
         seeds = []
@@ -124,7 +125,7 @@ def test_joint_fit_of_seeds_is_not_fooled_by_their_dilation_scatter():
             seeds.append((p, float(run["profile"]["r_out"]), float(run["profile"]["r_in"])))
         points.append(seeds)
     plain, n = _joint_null_calls(points, np.random.default_rng(7), 12, dilation_scatter_variance=False,
-                                 leave_one_seed_out=False)
+                                 leave_one_seed_out=False, shell_scatter_variance=False)
     default, n = _joint_null_calls(points, np.random.default_rng(7), 12)
     assert plain >= 12, f"{plain} of {n}"
     assert default <= 4, f"{default} of {n}"

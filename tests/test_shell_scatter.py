@@ -1,8 +1,9 @@
-"""The per-shell error scale of a joint fit from the seeds' own scatter (kappamap.fit.shellscatter).
+"""The between-seed variance of each shell mean in a joint fit (kappamap.fit.shellscatter).
 
-Closed forms: the ratio is 1 for correct errors and recovers a known excess; a common screening
-signal with seed-to-seed amplitudes is not counted as scatter; the rescaled fit is GLS with the
-scaled covariance written out.  Real noise: the size study's worst point (N = 2000, FIRE), whose
+Closed forms: the Paule-Mandel estimate with equal errors is the excess sample variance, and it is
+not dominated by one over-precise seed; correct errors add little; a known between-seed variance
+is recovered; a common screening signal with seed-to-seed amplitudes is not counted as scatter;
+the fit is GLS with the covariance written out.  Real noise: the size study's worst point (N = 2000, FIRE), whose
 joint seed-scatter nulls were called screened because two seeds' wall-adjacent shells scatter far
 beyond their stated errors.
 """
@@ -20,7 +21,7 @@ import pytest
 from kappamap.fit import fit_joint, profile_input
 from kappamap.fit.core import ProfileInput, _blocks
 from kappamap.fit.search import shell_basis
-from kappamap.fit.shellscatter import shell_scatter, with_shell_scale
+from kappamap.fit.shellscatter import paule_mandel, shell_scatter, with_shell_variance
 from kappamap.models import classical_basis, screened_basis
 
 R_OUT, R_IN = 11.0, 0.55
@@ -51,73 +52,92 @@ def _seeds(n: int, rng: np.random.Generator, *, signal=None, boost: dict | None 
     return out
 
 
-def _scatter(profiles, **kw):
+def _scatter(profiles):
     blocks, *_ = _blocks(profiles, R_OUT, R_IN, R_OUT, 10, 1e-3)
-    return shell_scatter(blocks, R_OUT, **kw), blocks
+    return shell_scatter(blocks, R_OUT), blocks
 
 
-def test_ratio_is_one_for_correct_errors():
+def test_paule_mandel_with_equal_errors_is_the_excess_sample_variance():
+    """Equal within-seed variances v: Q(tau2) = S / (v + tau2) = n - 1 has tau2 = S / (n - 1) - v."""
+    rng = np.random.default_rng(2)
+    v = np.full((12, 3), 0.5)
+    u = rng.normal(0.0, np.array([0.3, 1.0, 2.0]), size=(12, 3))
+    expected = np.maximum(0.0, u.var(axis=0, ddof=1) - 0.5)
+    np.testing.assert_allclose(paule_mandel(u, v), expected, rtol=1e-7, atol=1e-12)
+    # too few seeds, and a seed without the shell
+    assert np.all(paule_mandel(u[:2], v[:2]) == 0.0)
+    u[0, 2] = np.nan
+    assert paule_mandel(u, v)[2] == pytest.approx(max(0.0, float(np.var(u[1:, 2], ddof=1)) - 0.5), rel=1e-7)
+
+
+def test_paule_mandel_is_not_dominated_by_the_most_precise_seed():
+    """One seed claims an error 50x smaller than the others: DerSimonian-Laird would see almost no
+    excess; Paule-Mandel recovers the true between-seed variance of 1 (200 shells x 8 seeds)."""
     rng = np.random.default_rng(3)
-    ratios = np.array([_scatter(_seeds(30, rng), prior_dof=0)[0].ratio for _ in range(8)])
-    # 8 x 29 degrees of freedom per shell: sampling error about 0.09
-    assert np.all(np.abs(ratios.mean(axis=0) - 1.0) < 0.3), ratios.mean(axis=0)
-    assert abs(ratios.mean() - 1.0) < 0.1, ratios.mean()
+    v = np.full((8, 200), 1.0)
+    v[0] = 0.02**2
+    u = rng.normal(0.0, np.sqrt(v + 1.0))
+    assert float(np.mean(paule_mandel(u, v))) == pytest.approx(1.0, rel=0.2)
 
 
-def test_ratio_recovers_a_known_excess_in_one_shell():
+def test_correct_errors_add_little():
+    rng = np.random.default_rng(3)
+    rel = []
+    for _ in range(8):
+        sc, blocks = _scatter(_seeds(30, rng))
+        rel.append(np.mean([np.mean(a / b.whiten.sem ** 2) for a, b in zip(sc.added, blocks)]))
+    assert float(np.mean(rel)) < 0.1, rel
+
+
+def test_recovers_a_known_between_seed_variance_in_one_shell():
     rng = np.random.default_rng(4)
-    sc, _ = _scatter(_seeds(300, rng, boost={5: 3.0}), prior_dof=0)
-    ratio = np.asarray(sc.ratio)
-    assert 9.0 * 0.75 < ratio[5] < 9.0 * 1.25, ratio
-    others = np.delete(ratio, 5)
-    assert np.all(others < 2.0), ratio  # the seeds' own fits (amplitude, dilation) leak some of it elsewhere
+    sem5 = 4e-4 * (R[5] / R[0]) ** -1.0
+    profiles = _seeds(300, rng, amp_spread=0.0)
+    for p in profiles:  # an extra scatter of 2 stated sigma in shell 5, the same law in every seed
+        p.d_r[5] += 2.0 * sem5 * rng.standard_normal()
+    sc, blocks = _scatter(profiles)
+    added = np.array([a for a in sc.added])
+    assert float(np.mean(added[:, 5])) == pytest.approx(4.0 * sem5**2, rel=0.25)
+    others = np.delete(added.mean(axis=0), 5) / np.delete(np.array([b.whiten.sem for b in blocks]).mean(axis=0), 5) ** 2
+    assert np.all(others < 0.3), others
+    assert sc.normalised and sc.max_scale == pytest.approx(5.0, rel=0.3)
 
 
 def test_common_screening_signal_is_not_scatter():
     """kappa = 0.5 per lj length, amplitudes +-20 % between seeds, at high signal-to-noise."""
     rng = np.random.default_rng(5)
     signal = shell_basis(R, SPREAD, 0.25, R_OUT)
-    sc, _ = _scatter(_seeds(30, rng, signal=signal), prior_dof=0)
-    assert float(np.mean(sc.ratio)) < 1.3, sc.ratio
-    assert sc.max_scale < 2.0, sc.scale
+    sc, blocks = _scatter(_seeds(30, rng, signal=signal))
+    assert sc.normalised
+    rel = np.mean([np.mean(a / b.whiten.sem ** 2) for a, b in zip(sc.added, blocks)])
+    assert rel < 0.15, rel
 
 
-def test_prior_keeps_few_seeds_near_the_stated_errors():
-    rng = np.random.default_rng(6)
-    strong = [_scatter(_seeds(3, rng), prior_dof=26.0)[0].max_scale for _ in range(20)]  # an option
-    raw = [_scatter(_seeds(3, rng), prior_dof=0.0)[0].max_scale for _ in range(20)]
-    assert max(strong) < 1.6 < max(raw), (max(strong), max(raw))
-    assert all(s >= 1.0 for s in strong + raw)
-
-
-def test_scaled_fit_is_gls_with_the_scaled_covariance_written_out():
+def test_added_variance_is_gls_with_the_covariance_written_out():
     rng = np.random.default_rng(8)
     profiles = _seeds(6, rng, boost={6: 4.0})
     fit = fit_joint(profiles, R_OUT, R_IN)
     sc, blocks = _scatter(profiles)
-    assert fit.shell_scale == pytest.approx(list(sc.scale))
+    assert fit.shell_tau2 == pytest.approx(list(sc.tau2))
     assert fit.shell_scale_max > 1.5
-    scaled = []
-    for p, s in zip(profiles, sc.per_block):
-        f = np.sqrt(s)
-        scaled.append(ProfileInput(r=p.r, d_r=p.d_r, d_r_sem=np.asarray(p.d_r_sem) * f, count=p.count,
-                                   cov=np.asarray(p.cov) * np.outer(f, f), r_spread=p.r_spread))
-    written = fit_joint(scaled, R_OUT, R_IN, shell_scatter_variance=False)
-    assert fit.delta_bic == pytest.approx(written.delta_bic, rel=1e-9, abs=1e-9)
-    assert fit.kappa2 == pytest.approx(written.kappa2, rel=1e-9, abs=1e-12)
-    assert fit.dilation_tau2 == pytest.approx(written.dilation_tau2, rel=1e-9, abs=1e-15)
-    # and the blocks' whitened data are those of the scaled covariance
-    direct, *_ = _blocks(scaled, R_OUT, R_IN, R_OUT, 10, 1e-3)
-    for a, b in zip(with_shell_scale(blocks, sc.per_block), direct):
+    written = [ProfileInput(r=p.r, d_r=p.d_r, d_r_sem=np.sqrt(np.asarray(p.d_r_sem) ** 2 + a), count=p.count,
+                            cov=np.asarray(p.cov) + np.diag(a), r_spread=p.r_spread)
+               for p, a in zip(profiles, sc.added)]
+    ref = fit_joint(written, R_OUT, R_IN, shell_scatter_variance=False)
+    assert fit.delta_bic == pytest.approx(ref.delta_bic, rel=1e-9, abs=1e-9)
+    assert fit.kappa2 == pytest.approx(ref.kappa2, rel=1e-9, abs=1e-12)
+    assert fit.dilation_tau2 == pytest.approx(ref.dilation_tau2, rel=1e-9, abs=1e-15)
+    direct, *_ = _blocks(written, R_OUT, R_IN, R_OUT, 10, 1e-3)
+    for a, b in zip(with_shell_variance(blocks, sc.added), direct):
         np.testing.assert_allclose(a.y, b.y, rtol=1e-10)
 
 
 def test_under_three_seeds_nothing_is_estimated():
     rng = np.random.default_rng(9)
     fit = fit_joint(_seeds(2, rng), R_OUT, R_IN)
-    assert fit.shell_scale == [] and math.isnan(fit.shell_scale_max)
+    assert fit.shell_tau2 == [] and math.isnan(fit.shell_scale_max)
     single = fit_joint(_seeds(1, rng), R_OUT, R_IN)
-    assert single.shell_scale == [] and math.isnan(single.shell_scale_max)
+    assert single.shell_tau2 == [] and math.isnan(single.shell_scale_max)
 
 
 WALL_DATA = Path(__file__).parent / "data" / "seed_profiles_wall_n2000.json"

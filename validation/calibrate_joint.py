@@ -44,10 +44,7 @@ HERE = Path(__file__).resolve().parent
 
 def fit_options(args: argparse.Namespace) -> dict:
     """Options of the joint fits from the command line (the fit's defaults unless given)."""
-    options: dict = {"shell_scatter_variance": not args.no_shell_scatter}
-    if args.shell_prior_dof is not None:
-        options["shell_scatter_prior_dof"] = args.shell_prior_dof
-    return options
+    return {"shell_scatter_variance": not args.no_shell_scatter}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,9 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--replicas", type=int, default=8, help="joint surrogate ensembles per point and truth")
     ap.add_argument("--seed", type=int, default=20261216)
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
-    ap.add_argument("--shell-prior-dof", type=float, default=None,
-                    help="prior degrees of freedom of the per-shell error scale from the seeds (default: the fit's)")
-    ap.add_argument("--no-shell-scatter", action="store_true", help="joint fits without the per-shell error scale")
+    ap.add_argument("--no-shell-scatter", action="store_true",
+                    help="joint fits without the seeds' between-seed variance of each shell")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()

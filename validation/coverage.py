@@ -162,9 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dilation-scatter", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the between-seed dilation variance (default: the fit's)")
     ap.add_argument("--shell-scatter", choices=("0", "1", "default"), default="default",
-                    help="joint fits with (1) or without (0) the per-shell error scale from the seeds' scatter")
-    ap.add_argument("--shell-prior-dof", type=float, default=None,
-                    help="prior degrees of freedom of that scale (default: the fit's)")
+                    help="joint fits with (1) or without (0) the seeds' between-seed variance of each shell")
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
     args = ap.parse_args(argv)
@@ -174,8 +172,6 @@ def main(argv: list[str] | None = None) -> int:
         FIT_OPTIONS["dilation_scatter_variance"] = args.dilation_scatter == "1"
     if args.shell_scatter != "default":
         FIT_OPTIONS["shell_scatter_variance"] = args.shell_scatter == "1"
-    if args.shell_prior_dof is not None:
-        FIT_OPTIONS["shell_scatter_prior_dof"] = args.shell_prior_dof
     blocks = [] if args.seed_scatter_only else [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()

@@ -376,8 +376,8 @@ ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
                                              "leave-one-seed-out refits (anomalous and fast-decay calls; else NaN)"),
     "dilation_tau2": ("dimensionless", "between-seed variance of a homogeneous dilation strain, estimated from "
                                        "the seeds and added to every seed's covariance (NaN: under 3 seeds)"),
-    "shell_scale_max": ("dimensionless", "largest per-shell variance factor (>= 1) from the seeds' own scatter "
-                                         "of their shell means (NaN: under 3 seeds)"),
+    "shell_scale_max": ("dimensionless", "largest factor by which the seeds' between-seed shell variance "
+                                         "raised a stated shell variance (NaN: under 3 seeds)"),
     "kappa_err": ("1 / lj length", "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
     "kappa2": ("1 / lj length^2", "signed kappa squared of the joint fit (negative: modified Bessel branch)"),
     "kappa2_lo": ("1 / lj length^2", "lower end of the profile-likelihood interval of the joint kappa2"),

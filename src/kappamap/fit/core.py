@@ -33,8 +33,7 @@ from scipy.stats import t as student_t
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
 from kappamap.fit.dilation import MIN_SEEDS_DILATION, dilation_scatter, with_dilation_variance
-from kappamap.fit.shellscatter import (MIN_SEEDS_SHELL_SCATTER, SHELL_SCATTER_PRIOR_DOF, shell_scatter,
-                                       with_shell_scale)
+from kappamap.fit.shellscatter import MIN_SEEDS_SHELL_SCATTER, shell_scatter, with_shell_variance
 from kappamap.fit.floating import (
     DELTA_BIC_ANOMALOUS_FLOATING,
     R_OUT_FLOAT_RANGE,
@@ -188,7 +187,6 @@ def fit_joint(
     dilation_nuisance: bool = False,
     dilation_scatter_variance: bool = True,
     shell_scatter_variance: bool = True,
-    shell_scatter_prior_dof: float = SHELL_SCATTER_PRIOR_DOF,
     leave_one_seed_out: bool = True,
     rule: DecisionRule | None = None,
     radii: str = "physical",
@@ -234,15 +232,11 @@ def fit_joint(
         ``dilation_q`` record it).  A common signal is not counted as scatter.
     shell_scatter_variance : bool
         With at least :data:`~kappamap.fit.shellscatter.MIN_SEEDS_SHELL_SCATTER`
-        fitted seeds, scale each shell's errors up where the seeds scatter
-        more than their stated errors allow (default True; see
-        :mod:`kappamap.fit.shellscatter`; ``shell_scale`` and
-        ``shell_scale_max`` record the variance factors).  It only ever
-        inflates, and a common signal is not counted as scatter.
-    shell_scatter_prior_dof : float
-        Degrees of freedom of the prior that keeps the factors near 1 when
-        the seeds are few (default
-        :data:`~kappamap.fit.shellscatter.SHELL_SCATTER_PRIOR_DOF`).
+        fitted seeds, add to every seed's covariance the between-seed variance
+        of each shell mean beyond the stated errors (Paule-Mandel, estimated
+        from the seeds; default True; see :mod:`kappamap.fit.shellscatter`;
+        ``shell_tau2`` and ``shell_scale_max`` record it).  It only ever adds
+        variance, and a common signal is not counted as scatter.
     leave_one_seed_out : bool
         With two or more fitted seeds, an "anomalous" (or "fast-decay") joint
         call must survive leaving out each seed in turn, else it becomes
@@ -308,12 +302,12 @@ def fit_joint(
             f"no seed has >= {MIN_SHELLS} usable shells: " + "; ".join(dropped))
         return res
     if shell_scatter_variance and len(blocks) >= MIN_SEEDS_SHELL_SCATTER:
-        shells = shell_scatter(blocks, float(r_out), shell_scatter_prior_dof)
-        res.shell_scale_r, res.shell_scale = list(shells.r), list(shells.scale)
+        shells = shell_scatter(blocks, float(r_out))
+        res.shell_scale_r, res.shell_tau2 = list(shells.r), list(shells.tau2)
         res.shell_scale_max = shells.max_scale
         if shells.note:
             res.notes = "; ".join(filter(None, [res.notes, shells.note]))
-        blocks = with_shell_scale(blocks, shells.per_block)
+        blocks = with_shell_variance(blocks, shells.added)
     if dilation_scatter_variance and not dilation_nuisance and len(blocks) >= MIN_SEEDS_DILATION:
         scatter = dilation_scatter(blocks, float(r_out))
         res.dilation_tau2, res.dilation_q = scatter.tau2, scatter.q
@@ -345,7 +339,7 @@ def fit_joint(
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
             cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
             dilation_scatter_variance=dilation_scatter_variance, shell_scatter_variance=shell_scatter_variance,
-            shell_scatter_prior_dof=shell_scatter_prior_dof, rule=decision))
+            rule=decision))
     return res
 
 

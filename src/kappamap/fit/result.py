@@ -116,11 +116,12 @@ class FitResult:
     kappa_interval_method: str = "profile likelihood"
     #: jackknife standard error of the signed kappa from the leave-one-seed-out refits [1/lj length]
     kappa_jackknife_err: float = _NAN
-    #: variance factor (>= 1) of each matched shell from the seeds' own scatter, and the shells'
+    #: between-seed variance of each matched shell mean added to every seed's covariance
+    #: [lj length^2, per unit amplitude^2 when the residuals were normalised] and the shells'
     #: radii [lj length] (kappamap.fit.shellscatter); empty when not estimated (under 3 seeds)
-    shell_scale: list[float] = field(default_factory=list)
+    shell_tau2: list[float] = field(default_factory=list)
     shell_scale_r: list[float] = field(default_factory=list)
-    #: the largest of shell_scale [dimensionless]; NaN when not estimated
+    #: largest (stated + added) / stated variance of any seed's shell [dimensionless]; NaN when not estimated
     shell_scale_max: float = _NAN
     #: Cochran's Q of the seeds' dilation strains (expectation n_seeds - 1 without extra scatter)
     dilation_q: float = _NAN

@@ -1,53 +1,47 @@
-"""Per-shell error scale of a joint fit, from the seeds' own scatter.
+"""Between-seed variance of each shell mean, as a random effect of a joint fit.
 
 Why
 ---
 The within-run error model (:mod:`kappamap.shellnoise`) was calibrated on the
 seed scatter of one system size and protocol (N = 4000, damped MD;
 docs/error-model.md).  Elsewhere some shells scatter from seed to seed more
-than their stated errors allow: at N = 2000 (FIRE, k_n = 2e5, phi = 0.70) the
-three fitted shells next to the excluded wall layer of 2 of 8 seeds deviate
-by 7-12 stated sigma, and sign patterns of such deviations, added up by a
-joint fit, look like a common screening signal.  A point with several seeds
-measures that scatter itself, shell by shell, and this module turns it into
-a variance factor for each shell.
+than their stated errors allow: at N = 2000 (FIRE, k_n = 2e5, phi = 0.70,
++10 %) the three fitted shells next to the excluded wall layer of 2 of 8
+seeds deviate by 7-12 stated sigma, and sign patterns of such deviations,
+added up by a joint fit, look like a common screening signal.  There the
+stated errors of one shell also differ between seeds by a factor of 50 (each
+is read from that packing's own particles), and the seeds that claim the
+smallest errors are the ones that deviate: the excess is a variance that
+every packing has and that its own particles do not show.  So it is modelled
+as an additive random effect per shell, as in a random-effects
+meta-analysis, not as a factor on the stated errors.
 
-The estimate
-------------
-Each seed ``i`` is fitted alone with its classical amplitude and a
-homogeneous dilation, ``a_i b_classical(r) + c_i r`` under its covariance
-``C_i``.  Its residual, divided by ``a_i``, is ``u_i`` with the stated
-standard error ``t_ik = sem_ik / a_i`` in shell ``k``.  A common signal
-(screening, the same in every seed up to the seed's amplitude) is the same in
-every ``u_i`` and cancels in the spread about the weighted mean ``u_bar_k``:
+The model
+---------
+When every seed's classical amplitude is positive at 3 standard errors,
+each seed's shell means are divided by its amplitude ``a_i``, refitted (three
+times) to the seeds' common shape, so ``u_ik = d_ik / a_i`` with the stated
+variance ``v_ik = sem_ik**2 / a_i**2``: a common signal, classical or
+screened, is the same in every ``u_i`` and is not counted as scatter.
+Otherwise (weak or sign-scattered amplitudes: no signal to protect) ``u_ik``
+is the residual of the seed's own classical fit, with
+``v_ik = [L_i (I - P_i) L_i^T]_kk`` (``P_i`` its hat matrix), and ``note``
+says so.  With ``u_ik = mu_k + eta_ik + e_ik``, ``eta_ik`` of variance
+``tau2_k`` the same for every seed, the Paule-Mandel estimate of ``tau2_k``
+solves
 
-    Q_k = sum_i w_ik (u_ik - u_bar_k)**2,  w_ik = 1 / t_ik**2,
+    Q_k(tau2) = sum_i w_ik (u_ik - u_bar_k)**2 = n_k - 1,
+    w_ik = 1 / (v_ik + tau2),  u_bar_k = sum_i w_ik u_ik / sum_i w_ik,
 
-whose expectation under the stated errors is
-``E_k = sum_i V_ik - sum_i w_ik V_ik / sum_i w_ik`` with
-``V_ik = [L_i (I - P_i) L_i^T]_kk / sem_ik**2`` (``P_i`` the hat matrix of the
-seed's own fit; exact for fixed amplitudes).  ``rho_k = Q_k / E_k`` is 1 for
-correct errors, with ``nu_k = n_k - 1`` degrees of freedom.
-
-The factor never goes below 1, so the stated errors are a floor:
-
-    s_k = max(1, (prior_dof + nu_k rho_k) / (prior_dof + nu_k)),
-
-the posterior mean of the variance scale under a scaled inverse chi-square
-prior centred on 1 with ``prior_dof`` degrees of freedom.  The default is
-``prior_dof = 0``: the measured ratio as it is.  A prior of the error model's
-own accuracy where it was validated (about 30 % in variance, 26 degrees of
-freedom) was tried and rejected: on the seed scatter of the size study's
-N = 2000 points it left 16 of 96 joint nulls screened (4 of 96 with 0),
-because the error model is not that accurate at a size and protocol it was
-not calibrated on.  With 3 seeds, a shell whose stated errors are right has
-its variance inflated by 1.37 on average (the mean of
-``max(1, chi2_2 / 2)``): the price of not trusting the error model where it
-was not checked (docs/error-model.md gives the measured power).
-
-The covariance of seed ``i`` becomes ``S^1/2 C_i S^1/2`` (correlations kept).
-Shells are matched between seeds by radius (the seeds' shell grids may
-differ).
+and is 0 when ``Q_k(0) <= n_k - 1`` (Paule & Mandel 1982; it needs no
+distributional assumption and, unlike DerSimonian-Laird, is not dominated
+by the seed with the smallest stated error).  Seed ``i``'s covariance
+becomes ``C_i + a_i**2 diag(tau2)`` (``a_i = 1`` without normalisation).  It
+only ever adds variance, and ``tau2 = 0`` leaves the fit as it was.  Shells
+are matched between seeds by radius (the seeds' shell grids may differ);
+a shell held by fewer than :data:`MIN_SEEDS_SHELL_SCATTER` seeds gets none.
+The between-seed dilation variance (:mod:`kappamap.fit.dilation`) is
+estimated after this step, on the new covariances.
 """
 
 from __future__ import annotations
@@ -62,47 +56,46 @@ from numpy.typing import NDArray
 from kappamap.fit.covariance import Whitener
 from kappamap.fit.search import Block, shell_basis
 
-__all__ = ["ShellScatter", "shell_scatter", "with_shell_scale", "MIN_SEEDS_SHELL_SCATTER",
-           "SHELL_SCATTER_PRIOR_DOF"]
+__all__ = ["ShellScatter", "shell_scatter", "with_shell_variance", "MIN_SEEDS_SHELL_SCATTER"]
 
-#: fewest fitted seeds from which a shell's scatter is measured.
+#: fewest fitted seeds from which a shell's between-seed variance is estimated.
 MIN_SEEDS_SHELL_SCATTER = 3
-#: degrees of freedom of the prior on the error model's variance scale (0: the seeds' ratio as measured).
-SHELL_SCATTER_PRIOR_DOF = 0.0
+#: refits of the seeds' amplitudes to their common shape.
+_SHAPE_ITERATIONS = 3
+#: bisection steps of the Paule-Mandel equation (in log tau2; relative precision about 1e-9).
+_PM_STEPS = 80
 
 
 @dataclass(frozen=True)
 class ShellScatter:
-    """Seed scatter of the shell means of a point, and the variance factors it implies.
+    """Between-seed variance of every matched shell of a point's seeds.
 
     Attributes
     ----------
     r : tuple of float
         Radius of each matched shell (the mean over seeds) [lj length].
-    ratio : tuple of float
-        Observed over expected between-seed scatter, ``rho_k`` [dimensionless]; NaN
-        where fewer than :data:`MIN_SEEDS_SHELL_SCATTER` seeds have the shell.
-    dof : tuple of int
-        Degrees of freedom ``n_k - 1`` of each ratio.
-    scale : tuple of float
-        Variance factor ``s_k >= 1`` applied to the shell in every seed [dimensionless].
-    per_block : tuple of ndarray
-        The factor of each block's shells, shape (n_block,) each.
+    tau2 : tuple of float
+        Between-seed variance of each shell [lj length**2, per unit amplitude
+        squared when ``normalised``]; 0 where there is no excess or too few seeds.
+    n_seeds : tuple of int
+        Seeds holding each shell.
+    added : tuple of ndarray
+        The variance added to each block's shells [lj length**2], shape (n_block,) each.
+    max_scale : float
+        Largest (stated + added) / stated variance of any seed's shell [dimensionless].
+    normalised : bool
+        Whether residuals were divided by the seeds' classical amplitudes.
     note : str
-        Why no amplitude normalisation was used, or empty.
+        Why they were not, or empty.
     """
 
     r: tuple[float, ...]
-    ratio: tuple[float, ...]
-    dof: tuple[int, ...]
-    scale: tuple[float, ...]
-    per_block: tuple[NDArray[np.float64], ...]
+    tau2: tuple[float, ...]
+    n_seeds: tuple[int, ...]
+    added: tuple[NDArray[np.float64], ...]
+    max_scale: float
+    normalised: bool
     note: str = ""
-
-    @property
-    def max_scale(self) -> float:
-        """Largest variance factor [dimensionless] (1 when nothing was inflated)."""
-        return float(max(self.scale, default=1.0))
 
 
 def _match_shells(xs: Sequence[NDArray[np.float64]]) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
@@ -123,12 +116,53 @@ def _match_shells(xs: Sequence[NDArray[np.float64]]) -> tuple[list[NDArray[np.in
 
 def _colour(w: Whitener, v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Inverse of the whitening: ``L v`` for whitened ``v`` of shape (n,) or (n, k) [lj length]."""
-    return w.sem[:, None] * v if w.chol is None and v.ndim == 2 else (w.sem * v if w.chol is None else w.chol @ v)
+    if w.chol is not None:
+        return w.chol @ v
+    return w.sem[:, None] * v if v.ndim == 2 else w.sem * v
 
 
-def shell_scatter(blocks: Sequence[Block], r_out: float,
-                  prior_dof: float = SHELL_SCATTER_PRIOR_DOF) -> ShellScatter:
-    """Variance factor of every shell from the between-seed scatter of a point's seeds.
+def paule_mandel(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Paule-Mandel between-seed variance of each column.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n_seeds, n_shells)
+        Values; NaN where a seed lacks the shell.
+    v : ndarray, shape (n_seeds, n_shells)
+        Their within-seed variances (> 0 where ``u`` is finite).
+
+    Returns
+    -------
+    ndarray, shape (n_shells,)
+        ``tau2 >= 0`` with ``Q(tau2) = n - 1``; 0 where ``Q(0) <= n - 1`` or fewer
+        than :data:`MIN_SEEDS_SHELL_SCATTER` finite values.
+    """
+    ok = np.isfinite(u) & np.isfinite(v) & (v > 0)
+    n = ok.sum(axis=0)
+    uu, vv = np.where(ok, u, 0.0), np.where(ok, v, 1.0)
+
+    def q(t2: NDArray[np.float64]) -> NDArray[np.float64]:
+        w = np.where(ok, 1.0 / (vv + t2), 0.0)
+        mean = (w * uu).sum(axis=0) / np.where(w.sum(axis=0) > 0, w.sum(axis=0), 1.0)
+        return (w * (uu - mean) ** 2).sum(axis=0)
+
+    target = np.maximum(n - 1, 0).astype(float)
+    tau2 = np.zeros(u.shape[1])
+    need = (n >= MIN_SEEDS_SHELL_SCATTER) & (q(np.zeros(u.shape[1])) > target)
+    if not need.any():
+        return tau2
+    spread = np.where(ok, (uu - (uu * ok).sum(axis=0) / np.maximum(n, 1)) ** 2, 0.0).sum(axis=0)
+    lo = np.log(np.where(need, 1e-12 * np.nanmax(np.where(ok, vv, np.nan), axis=0), 1.0))
+    hi = np.log(np.where(need, spread + np.nanmax(np.where(ok, vv, np.nan), axis=0), 1.0))
+    for _ in range(_PM_STEPS):  # Q decreases in tau2: bisect in log tau2, all shells at once
+        mid = 0.5 * (lo + hi)
+        above = q(np.exp(mid)) > target
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    return np.where(need, np.exp(0.5 * (lo + hi)), 0.0)
+
+
+def shell_scatter(blocks: Sequence[Block], r_out: float) -> ShellScatter:
+    """Between-seed variance of every shell from the scatter of a point's seeds.
 
     Parameters
     ----------
@@ -136,93 +170,93 @@ def shell_scatter(blocks: Sequence[Block], r_out: float,
         The point's whitened seed profiles (before any random effect).
     r_out : float
         Wall radius of the classical basis [lj length].
-    prior_dof : float
-        Degrees of freedom of the prior centred on the stated errors (>= 0;
-        0 takes the measured ratio as it is).
 
     Returns
     -------
     ShellScatter
-        Factors of 1 for shells held by fewer than
-        :data:`MIN_SEEDS_SHELL_SCATTER` seeds and for a singular seed design.
+        No added variance for a singular seed design (``note`` says so).
     """
     clusters, centres = _match_shells([b.x for b in blocks])
     n_c = len(centres)
-    u, t2, v = [], [], []
-    amps = []
-    for b in blocks:
-        design = np.column_stack([b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)), b.whiten(b.x)])
-        q, r = np.linalg.qr(design)
-        if np.min(np.abs(np.diag(r))) <= 1e-12 * max(1.0, float(np.abs(r).max())):
-            ones = tuple(np.ones(len(bb.x)) for bb in blocks)
-            return ShellScatter(tuple(centres), (math.nan,) * n_c, (0,) * n_c, (1.0,) * n_c, ones,
-                                "a seed's classical design is singular: no shell scatter estimated")
-        beta = np.linalg.solve(r, q.T @ b.y)
-        resid_w = b.y - q @ (q.T @ b.y)
-        proj = np.eye(len(b.x)) - q @ q.T
-        lc = _colour(b.whiten, np.eye(len(b.x)))  # L (n, n)
-        cov_res = lc @ proj @ lc.T
-        sem = b.whiten.sem
-        u.append(_colour(b.whiten, resid_w))
-        t2.append(sem ** 2)
-        v.append(np.diag(cov_res) / sem ** 2)
-        amps.append(float(beta[0]))
-    a = np.asarray(amps)
-    note = ""
-    if not (np.all(np.isfinite(a)) and np.all(a > 0)):
-        note = "a seed's classical amplitude is not positive: residuals not normalised by amplitude"
-        a = np.ones_like(a)
-    num = np.zeros(n_c)
-    sw, swu, swv, sv = np.zeros(n_c), np.zeros(n_c), np.zeros(n_c), np.zeros(n_c)
-    count = np.zeros(n_c, dtype=np.int64)
-    for ci, ui, ti, vi, ai in zip(clusters, u, t2, v, a):
-        w = ai ** 2 / ti  # 1 / (sem / a)^2
-        np.add.at(sw, ci, w)
-        np.add.at(swu, ci, w * ui / ai)
-        np.add.at(swv, ci, w * vi)
-        np.add.at(sv, ci, vi)
-        np.add.at(count, ci, 1)
-    with np.errstate(all="ignore"):
-        u_bar = swu / sw
-        for ci, ui, ti, ai in zip(clusters, u, t2, a):
-            np.add.at(num, ci, (ai ** 2 / ti) * (ui / ai - u_bar[ci]) ** 2)
-        expected = sv - swv / sw
-        ratio = np.where((count >= MIN_SEEDS_SHELL_SCATTER) & (expected > 0), num / expected, np.nan)
-    dof = np.maximum(count - 1, 0)
-    nu0 = max(0.0, float(prior_dof))
-    with np.errstate(all="ignore"):
-        post = (nu0 + dof * ratio) / (nu0 + dof)
-    scale = np.where(np.isfinite(ratio), np.maximum(1.0, post), 1.0)
-    per_block = tuple(scale[ci] for ci in clusters)
-    return ShellScatter(tuple(float(c) for c in centres), tuple(float(x) for x in ratio),
-                        tuple(int(d) for d in dof), tuple(float(s) for s in scale), per_block, note)
+    data = [_colour(b.whiten, b.y) for b in blocks]  # shell means [lj length]
+    classical = [b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)) for b in blocks]
+    norms = np.array([float(g @ g) for g in classical])
+    if not np.all(np.isfinite(norms) & (norms > 0)):
+        zeros = tuple(np.zeros(len(b.x)) for b in blocks)
+        return ShellScatter(tuple(float(c) for c in centres), (0.0,) * n_c, (0,) * n_c, zeros, 1.0, False,
+                            "a seed's classical design is singular: no shell scatter estimated")
+    a = np.array([float(g @ b.y) for g, b in zip(classical, blocks)]) / norms
+    normalised = bool(np.all(a > 3.0 / np.sqrt(norms)))
+    u = np.full((len(blocks), n_c), np.nan)
+    v = np.full((len(blocks), n_c), np.nan)
+    if normalised:
+        # every seed = its amplitude times one common shape m (whatever it is: classical or screened);
+        # the amplitudes are refitted to m, so that a seed's amplitude error does not leave a part of
+        # a strong common signal in its residual
+        for _ in range(_SHAPE_ITERATIONS):
+            wsum, wm = np.zeros(n_c), np.zeros(n_c)
+            for ci, d, b, aj in zip(clusters, data, blocks, a):
+                w = aj ** 2 / b.whiten.sem ** 2
+                np.add.at(wsum, ci, w)
+                np.add.at(wm, ci, w * d / aj)
+            shape = wm / wsum
+            for j, (ci, b) in enumerate(zip(clusters, blocks)):
+                g = b.whiten(shape[ci])
+                a[j] = float(g @ b.y) / float(g @ g)
+            if not np.all(a > 0):
+                normalised = False
+                break
+    if normalised:
+        for j, (ci, d, b) in enumerate(zip(clusters, data, blocks)):
+            u[j, ci] = d / a[j]
+            v[j, ci] = b.whiten.sem ** 2 / a[j] ** 2
+        scale = a
+        note = ""
+    else:
+        # the residual of each seed's own classical fit, with its variance under the stated errors
+        for j, (ci, g, b) in enumerate(zip(clusters, classical, blocks)):
+            unit = g / math.sqrt(norms[j])
+            lc = _colour(b.whiten, np.eye(len(b.x)))
+            lg = lc @ unit
+            u[j, ci] = _colour(b.whiten, b.y - unit * (unit @ b.y))
+            v[j, ci] = np.einsum("ij,ij->i", lc, lc) - lg * lg  # diag(L (I - g g^T) L^T)
+        scale = np.ones(len(blocks))
+        note = ("a seed's classical amplitude is not positive at 3 standard errors: shell residuals "
+                "compared without normalising by amplitude")
+    tau2 = paule_mandel(u, v)
+    n_k = np.isfinite(u).sum(axis=0)
+    added = tuple(scale[j] ** 2 * tau2[ci] for j, ci in enumerate(clusters))
+    ratios = [1.0 + add / b.whiten.sem ** 2 for add, b in zip(added, blocks)]
+    return ShellScatter(tuple(float(c) for c in centres), tuple(float(t) for t in tau2),
+                        tuple(int(k) for k in n_k), added, float(max(float(r.max()) for r in ratios)),
+                        normalised, note)
 
 
-def with_shell_scale(blocks: Sequence[Block], per_block: Sequence[NDArray[np.float64]]) -> list[Block]:
-    """The blocks with shell ``k``'s standard error times ``sqrt(s_k)`` (correlations kept).
+def with_shell_variance(blocks: Sequence[Block], added: Sequence[NDArray[np.float64]]) -> list[Block]:
+    """The blocks with ``diag(added)`` added to each seed's covariance of its shell means.
 
     Parameters
     ----------
     blocks : sequence of Block
         Whitened seed profiles (without random effects).
-    per_block : sequence of ndarray
-        Variance factor of each block's shells, shape (n_block,) each (>= 1).
+    added : sequence of ndarray
+        Variance added to each block's shells [lj length**2], shape (n_block,) each (>= 0).
 
     Returns
     -------
     list of Block
-        Blocks whose factors are all 1 are returned unchanged.
+        Blocks with nothing added are returned unchanged.
     """
     out = []
-    for b, s in zip(blocks, per_block):
-        s = np.asarray(s, dtype=float)
-        if np.all(s == 1.0):
+    for b, add in zip(blocks, added):
+        add = np.asarray(add, dtype=float)
+        if not np.any(add > 0):
             out.append(b)
             continue
-        f = np.sqrt(s)
         old = b.whiten
-        chol = None if old.chol is None else f[:, None] * old.chol
-        new = Whitener(sem=old.sem * f, chol=chol)
+        lc = _colour(old, np.eye(len(b.x)))
+        cov = lc @ lc.T + np.diag(add)
+        new = Whitener(sem=np.sqrt(np.diag(cov)), chol=np.linalg.cholesky(cov))
         y = new(_colour(old, b.y))
         nuisance = None if b.nuisance is None else new(_colour(old, np.asarray(b.nuisance)).T).T
         out.append(replace(b, y=y, whiten=new, nuisance=nuisance))
