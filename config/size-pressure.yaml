@@ -6,6 +6,8 @@
 #   N = 2000: phi = 0.626;  5000: 0.634;  10000: 0.639;  20000: 0.644
 # The grid below is N = 2000; every other run is a row of config/size_pressure_points.tsv.
 # The measured P/k_n of every point is in the summary; see docs/size-scaling.md.
+# The whole study, with results/size_scaling.nc on the fixed-pressure curves:
+#   .venv/bin/snakemake --profile profiles/local --configfile config/size-pressure.yaml
 # One size (targets go before --configfile):
 #   .venv/bin/snakemake --profile profiles/local \
 #       $(.venv/bin/kappamap runs --configfile config/size-pressure.yaml --match n_atoms~2000/) \
@@ -21,3 +23,5 @@ sweep:
 extra_points: config/size_pressure_points.tsv
 lammps:
   ranks: 1                               # two serial jobs use 2 cores better than one on 2 ranks
+size_scaling:
+  curves: fixed-pressure                 # join the one phi of every size into one curve

@@ -35,7 +35,8 @@ def test_every_key_has_description_unit_default_and_range():
             assert sub.get("additionalProperties") is False, name
 
 
-@pytest.mark.parametrize("name", ["config.yaml", "paper.yaml", "size.yaml", "size-full.yaml"])
+@pytest.mark.parametrize("name", ["config.yaml", "paper.yaml", "size.yaml", "size-full.yaml",
+                                  "size-pressure.yaml"])
 def test_shipped_configs_are_valid(name):
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     config.update(yaml.safe_load((REPO / "config" / name).read_text()))
@@ -59,11 +60,46 @@ def test_size_study_sweeps_every_size_with_both_cases():
         assert cases.xs(max(sizes), level="n_atoms").min() >= 3
 
 
+def test_the_fixed_pressure_study_selects_fixed_pressure_curves_it_can_make():
+    """config/size-pressure.yaml sets size_scaling.curves, and its sweep has one phi per size of
+    each curve (the workflow's check before any job); the default sweep has five phis per size."""
+    from kappamap.config import load_config
+    from kappamap.sizescaling import phis_per_size_conflict
+    from kappamap.sweep import read_extra_points, run_table
+
+    def runs_of(config):
+        return run_table(config["sweep"], read_extra_points(REPO / config["extra_points"])
+                         if config["extra_points"] else None)
+
+    base = REPO / "config" / "config.yaml"
+    study = load_config([REPO / "config" / "size-pressure.yaml"], base=base)
+    assert study["size_scaling"]["curves"] == "fixed-pressure"
+    assert phis_per_size_conflict(runs_of(study)) == ""
+    default = load_config([], base=base)
+    assert default["size_scaling"]["curves"] == "fixed-phi"
+    assert "has phi = 0.62, 0.63, 0.64, 0.66, 0.7" in phis_per_size_conflict(runs_of(default))
+
+
+@pytest.mark.parametrize("value", ["fixed-N", "fixed_pressure", 1])
+def test_a_bad_size_scaling_curves_value_is_refused_by_name(value):
+    from snakemake.exceptions import WorkflowError
+
+    from kappamap.config import validate_config
+    from kappamap.files import InputError
+
+    config = {"size_scaling": {"curves": value}}
+    with pytest.raises(WorkflowError, match=r"(?s)Error validating config file.*'size_scaling'.*'curves'"):
+        validate(copy.deepcopy(config), SCHEMA_PATH)
+    with pytest.raises(InputError, match="config key size_scaling.curves: "):
+        validate_config(config, SCHEMA)
+
+
 def test_defaults_fill_an_empty_config():
     config = {}
     validate(config, SCHEMA_PATH, set_default=True)
     assert config["simulation"]["force_tolerance"] == 1.0e-7
     assert config["sweep"]["phi"] == [0.62, 0.63, 0.64, 0.66, 0.70]
+    assert config["size_scaling"]["curves"] == "fixed-phi"
 
 
 def test_schema_defaults_equal_the_default_config():

@@ -228,3 +228,26 @@ def test_console_script_size_scaling_fixed_pressure(tmp_path, capsys):
     assert (tmp_path / "fig.png").stat().st_size > 0
     with xr.open_dataset(out) as ds:
         assert float(ds.kappa_inf.squeeze()) == pytest.approx(0.4, abs=1e-9)
+
+
+def test_the_sweep_check_of_fixed_pressure_curves_names_the_size_with_two_phis():
+    """kappamap.sizescaling.phis_per_size_conflict on real run tables (kappamap.sweep.run_table):
+    one phi per size of a curve passes; a second phi at one size is named, with its curve."""
+    import pandas as pd
+
+    from kappamap.sizescaling import phis_per_size_conflict
+    from kappamap.sweep import run_table
+
+    sweep = {"n_atoms": [2000], "k_n": [2000.0, 200000.0], "phi": [0.626], "inflation": [10.0, 30.0],
+             "drag_ratio": [0.0035], "seeds": [1, 2], "n_seeds": 0}
+    extra = pd.DataFrame([{"n_atoms": n, "k_n": 2000.0, "phi": phi, "drag_ratio": 0.0035, "seed": 1,
+                           "inflation": 10.0} for n, phi in ((5000, 0.634), (10000, 0.639))])
+    assert phis_per_size_conflict(run_table(sweep, extra)) == ""
+    # a second phi at N = 5000 on the k_n = 2000, +10 % curve only
+    second = pd.concat([extra, extra.iloc[[0]].assign(phi=0.64)], ignore_index=True)
+    message = phis_per_size_conflict(run_table(sweep, second))
+    assert "n_atoms = 5000, k_n = 2000, drag_ratio = 0.0035, inflation = 10 has phi = 0.634, 0.64" in message
+    assert "1 (size, curve) pair(s)" in message
+    # a grid of two phis at every size: every (size, curve) pair is counted
+    grid = run_table({**sweep, "n_atoms": [500, 600], "phi": [0.64, 0.65]})
+    assert "8 (size, curve) pair(s)" in phis_per_size_conflict(grid)

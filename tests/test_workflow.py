@@ -86,6 +86,7 @@ def test_lint_and_snakefmt_pass():
     ("simulation", {"gamma_nn": 500.0}, "gamma_nn"),
     ("sweep", {"k_n": ["2e5"]}, "k_n"),
     ("simulation", {"max_steps_pack": 1.5}, "max_steps_pack"),
+    ("size_scaling", {"curves": "fixed-N"}, "curves"),
 ])
 def test_bad_config_stops_before_any_job(tmp_path, section, override, key):
     workdir = make_copy(tmp_path / "wf")
@@ -374,3 +375,84 @@ def test_size_scaling_joins_the_dag_from_three_sizes(tmp_path):
     assert planned_jobs(workdir, "--configfile", str(three)).get("size_scaling") == 1
     two = write_config(workdir / "two.yaml", sweep={"n_atoms": [400, 500]})
     assert "size_scaling" not in planned_jobs(workdir, "--configfile", str(two))
+
+
+# Three sizes on one fixed-pressure curve: phi grows with N (one phi per size, as in
+# config/size-pressure.yaml), 6 packings of at most 700 spheres, one inflation.
+PRESSURE_PHIS = {500: 0.65, 600: 0.655, 700: 0.66}
+
+
+def write_pressure_config(workdir: Path, name: str, curves: str) -> Path:
+    """A tiny size study at fixed pressure (grid: N = 500; the other sizes are extra points)."""
+    rows = ["n_atoms\tk_n\tphi\tdrag_ratio\tseed\tinflation"]
+    rows += [f"{n}\t2000\t{phi}\t0.0035\t{seed}\t30" for n, phi in PRESSURE_PHIS.items() if n != 500
+             for seed in (11, 12)]
+    (workdir / "pressure_points.tsv").write_text("\n".join(rows) + "\n")
+    return write_config(workdir / name, sweep={"n_atoms": [500], "k_n": [2000.0], "phi": [0.65],
+                                               "inflation": [30.0]},
+                        extra_points="pressure_points.tsv", size_scaling={"curves": curves})
+
+
+def size_scaling_file(workdir: Path) -> dict:
+    """What results/size_scaling.nc says about its curves."""
+    with xr.open_dataset(workdir / "results" / "size_scaling.nc") as ds:
+        return {"curves": ds.attrs["curves"], "dims": set(ds.dims),
+                "phi": ds["phi"].values.ravel().tolist(), "n_atoms": ds["n_atoms"].values.tolist(),
+                "n_sizes": ds["n_sizes"].values.ravel().tolist()}
+
+
+@pytest.fixture(scope="module")
+def pressure_sweep(tmp_path_factory):
+    """(workdir, what size_scaling.nc said) after the whole tiny fixed-pressure study."""
+    workdir = make_copy(tmp_path_factory.mktemp("pressure"))
+    config = write_pressure_config(workdir, "pressure.yaml", "fixed-pressure")
+    snakemake(workdir, "--configfile", str(config))
+    return workdir, size_scaling_file(workdir)
+
+
+def test_size_scaling_curves_reach_size_scaling_nc(pressure_sweep):
+    """config size_scaling.curves = fixed-pressure: the rule joins the one phi of every size into one
+    curve; size_scaling.nc says so, has no phi dimension and keeps each size's phi."""
+    _, made = pressure_sweep
+    assert made["curves"] == "fixed-pressure"
+    assert "phi" not in made["dims"]
+    assert made["n_atoms"] == list(PRESSURE_PHIS)
+    assert made["phi"] == pytest.approx(list(PRESSURE_PHIS.values()))
+    assert made["n_sizes"] == [3]
+
+
+def test_changing_size_scaling_curves_reruns_only_the_size_scaling(pressure_sweep):
+    workdir, _ = pressure_sweep
+    fixed_phi = write_pressure_config(workdir, "fixed_phi.yaml", "fixed-phi")
+    fixed_pressure = workdir / "pressure.yaml"
+    assert planned_jobs(workdir, "--configfile", str(fixed_pressure)) == {}
+    assert planned_jobs(workdir, "--configfile", str(fixed_phi)) == {"size_scaling": 1}
+    runs = sorted((workdir / "results" / "runs").rglob("*.json"))
+    before = checksums([*runs, workdir / "results" / "phase_map_summary.nc"])
+    snakemake(workdir, "--configfile", str(fixed_phi))
+    assert checksums(before.keys()) == before  # no run record and no summary rewritten
+    per_phi = size_scaling_file(workdir)
+    # fixed phi: one curve per phi, each with one size
+    assert per_phi["curves"] == "fixed-phi" and "phi" in per_phi["dims"]
+    assert per_phi["phi"] == pytest.approx(sorted(PRESSURE_PHIS.values()))
+    assert per_phi["n_sizes"] == [1, 1, 1]
+    assert planned_jobs(workdir, "--configfile", str(fixed_phi)) == {}
+    assert planned_jobs(workdir, "--configfile", str(fixed_pressure)) == {"size_scaling": 1}
+
+
+def test_fixed_pressure_curves_with_two_phis_at_a_size_stop_before_any_job(tmp_path):
+    workdir = make_copy(tmp_path / "wf")
+    config = write_pressure_config(workdir, "two.yaml", "fixed-pressure")
+    bad = yaml.safe_load(config.read_text())
+    bad["sweep"]["phi"] = [0.65, 0.66]
+    config.write_text(yaml.safe_dump(bad))
+    proc = snakemake(workdir, "-n", "--configfile", str(config), check=False)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode != 0
+    assert "size_scaling.curves = fixed-pressure" in text
+    assert "n_atoms = 500, k_n = 2000, drag_ratio = 0.0035, inflation = 30 has phi = 0.65, 0.66" in text
+    assert not (workdir / "results").exists()
+    # the same sweep with fixed-phi curves is a valid plan
+    bad["size_scaling"]["curves"] = "fixed-phi"
+    config.write_text(yaml.safe_dump(bad))
+    assert planned_jobs(workdir, "--configfile", str(config)).get("size_scaling") == 1

@@ -55,8 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--configfile", nargs="+", required=True)
     parser.add_argument("--out", required=True)
-    parser.add_argument("--curves", choices=("fixed-phi", "fixed-pressure"), default="fixed-phi",
-                        help="what a size curve holds fixed (kappamap.sizescaling.CURVES)")
+    parser.add_argument("--curves", choices=("fixed-phi", "fixed-pressure"), default=None,
+                        help="what a size curve holds fixed (kappamap.sizescaling.CURVES); "
+                             "default: config size_scaling.curves, as the workflow's rule")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     config = load_config(args.configfile, base=REPO / "config" / "config.yaml")
@@ -77,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     write_netcdf(summary, out / "phase_map_summary.nc")
     sizes = sorted({int(r["parameters"]["n_atoms"]) for r in records})
     if len(sizes) >= MIN_SIZES:
-        scaling = size_scaling(summary, curves=args.curves)
+        scaling = size_scaling(summary, curves=args.curves or config["size_scaling"]["curves"])
         write_netcdf(scaling, out / "size_scaling.nc")
         plot_size_scaling(scaling, str(out / "size_scaling"), formats=("png",))
     cost = cost_table(phase_map)

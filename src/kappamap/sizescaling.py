@@ -57,6 +57,35 @@ def curve_dims(curves: str) -> tuple[str, ...]:
     return CURVE_DIMS if curves == "fixed-phi" else tuple(d for d in CURVE_DIMS if d != "phi")
 
 
+def phis_per_size_conflict(runs: Any) -> str:
+    """Why a sweep cannot make fixed-pressure curves, or '' if it can.
+
+    Parameters
+    ----------
+    runs : pandas.DataFrame
+        The sweep's run table (:func:`kappamap.sweep.run_table`), one row per run, with
+        the columns ``n_atoms`` and :data:`CURVE_DIMS` (k_n in lj pressure, inflation in
+        percent; phi and drag_ratio dimensionless).
+
+    Returns
+    -------
+    str
+        '' when every fixed-pressure curve (one k_n, drag_ratio, inflation) has exactly one
+        phi at each size; else a sentence naming the first curve and size with several.
+    """
+    keys = [SIZE_DIM, *curve_dims("fixed-pressure")]
+    groups = runs.groupby(keys, sort=True)["phi"]
+    counts = groups.nunique()
+    several = counts[counts > 1]
+    if several.empty:
+        return ""
+    first = several.index[0]
+    phis = sorted(groups.get_group(first).unique())
+    where = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, first))
+    return (f"a fixed-pressure curve needs one phi per size, but {where} has phi = "
+            f"{', '.join(f'{p:g}' for p in phis)}; {len(several)} (size, curve) pair(s) of the sweep have several")
+
+
 def _one_phi_per_size(summary: xr.Dataset) -> xr.Dataset:
     """The summary on the fixed-pressure curves: at each size and curve the one phi with a joint fit.
 

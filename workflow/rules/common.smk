@@ -231,6 +231,31 @@ def size_scaling_targets():
     ]
 
 
+def check_size_curves():
+    """Refuse fixed-pressure size curves (config size_scaling.curves) that the sweep cannot make.
+
+    Only when the size scaling runs (size_scaling_targets): a fixed-pressure curve
+    joins the one phi of every size, so a size with several phis on one curve is a
+    config error, reported here before any job starts rather than after the sweep.
+    """
+    if (
+        config["size_scaling"]["curves"] != "fixed-pressure"
+        or not size_scaling_targets()
+    ):
+        return
+    from kappamap.sizescaling import phis_per_size_conflict
+
+    conflict = phis_per_size_conflict(RUNS)
+    if conflict:
+        raise WorkflowError(
+            f"kappamap: config size_scaling.curves = fixed-pressure: {conflict}"
+            " (use fixed-phi, or one phi per size)"
+        )
+
+
+check_size_curves()
+
+
 def claim():
     """onstart: refuse a second sweep in this directory (kappamap.workdir)."""
     try:

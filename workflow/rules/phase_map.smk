@@ -87,5 +87,8 @@ rule size_scaling:
     resources:
         mem_mb=1000,
         runtime=10,
+    params:
+        # only this rule reads config size_scaling: changing it reruns this job alone
+        curves=config["size_scaling"]["curves"],
     script:
         "../../scripts/size_scaling.py"

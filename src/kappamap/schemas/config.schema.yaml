@@ -329,6 +329,27 @@ properties:
         exclusiveMinimum: 0
         maximum: 10
         default: 2.0
+  size_scaling:
+    description: >
+      The size-scaling output (results/size_scaling.nc and its figure, made when the sweep has
+      at least 3 sizes N). Read only by the size_scaling rule: changing it reruns that job alone,
+      not LAMMPS and not the per-run analysis (docs/size-scaling.md).
+    unit: "-"
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      curves:
+        description: >
+          What a size curve holds fixed besides k_n, drag_ratio and inflation. fixed-phi: the packing
+          fraction (one curve per phi). fixed-pressure: the distance from jamming, with phi changing
+          with N (the curve joins the one phi of every size; the sweep must have exactly one phi per
+          size of each curve, which is checked before any job starts); size_scaling.nc then has a
+          per-size `phi` variable instead of a `phi` dimension, and its `curves` attribute says which.
+        unit: "-"
+        type: string
+        enum: [fixed-phi, fixed-pressure]
+        default: fixed-phi
   resources:
     description: Scheduler resources per LAMMPS job (an executor such as SLURM uses them).
     unit: "-"
