@@ -144,17 +144,20 @@ def classical_from_d0(r: ArrayLike, d0: float, r_in: float, r_out: float) -> NDA
 
 _SERIES_C0 = [1.0 / math.factorial(2 * k + 1) for k in range(_N_SERIES)]
 _SERIES_C1 = [2.0 * (k + 1) / math.factorial(2 * k + 3) for k in range(_N_SERIES)]
+_SERIES_C01 = np.array([_SERIES_C0, _SERIES_C1]).T[:, :, None]  # (term, series, 1)
 
 
 def _series_f0_f1(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Power series of F0(z) = sum z^k/(2k+1)! and F1(z) = sum 2(k+1) z^k/(2k+3)!."""
-    c0, c1 = _SERIES_C0, _SERIES_C1
-    f0 = np.full_like(z, c0[-1])
-    f1 = np.full_like(z, c1[-1])
+    # both series in one Horner loop over a (2, n) array: the same operations per element as two
+    # loops, half the numpy calls (the arrays are short, so the calls are the cost)
+    z = np.asarray(z, dtype=float)
+    flat = z.reshape(1, -1)
+    f = np.repeat(_SERIES_C01[-1], flat.shape[1], axis=1)
     for k in range(_N_SERIES - 2, -1, -1):
-        f0 = f0 * z + c0[k]
-        f1 = f1 * z + c1[k]
-    return f0, f1
+        f *= flat
+        f += _SERIES_C01[k]
+    return f[0].reshape(z.shape), f[1].reshape(z.shape)
 
 
 def _w(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -215,11 +218,28 @@ def _oscillatory(r: NDArray, delta: NDArray, k: NDArray, R: float) -> NDArray:
 
     With j1(x) = (sin x - x cos x)/x^2 and y1(x) = -(cos x + x sin x)/x^2 the
     cross product is [(1 + k^2 r R) sin(k (R - r)) - k (R - r) cos(k (R - r))] / (k^2 r R)^2:
-    one sine and one cosine, no cancellation between large products as k r grows.
+    no cancellation between large products as k r grows.  Sine and cosine come
+    from one tangent of the half phase, ``t = tan(u / 2)``: ``sin u = 2 t / (1 + t^2)``,
+    ``cos u = (1 - t^2) / (1 + t^2)`` (numpy's float64 tangent is vectorised, its
+    sine and cosine are not; the values agree to a few 1e-16 of a row's largest).
+    ``r``, ``delta`` and ``k`` broadcast (a row vector of radii against a column of
+    ``k`` gives the table); the factors of ``r`` or ``k`` alone are computed on
+    their own shapes, the rest in place.
     """
     phase = k * delta
+    t = np.tan(0.5 * phase)
+    tt = t * t
     k2 = k * k
-    return 3.0 * ((1.0 + k2 * r * R) * np.sin(phase) - phase * np.cos(phase)) / (k2 * k * r * r)
+    out = k2 * ((2.0 * R) * r)
+    out += 2.0
+    out *= t
+    phase *= 1.0 - tt
+    out -= phase
+    tt += 1.0
+    out /= tt
+    out *= 3.0 / (k2 * k)
+    out /= r * r
+    return out
 
 
 def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
@@ -228,12 +248,23 @@ def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
     With w(b) = e^{-b} (1 + b + b^2/2), i1(x) = (x cosh x - sinh x)/x^2 and
     k1(x) = (pi/2) e^{-x} (x + 1)/x^2 the e^{-a-b} terms cancel, leaving
     3 (1 + b + b^2/2) [(a+1)(b-1) e^{-a} - (a-1)(b+1) e^{a-2b}] / (2 q^3 r^2):
-    two exponentials, no overflow since a < b.
+    two exponentials, no overflow since a < b.  ``r`` and ``q`` broadcast as in
+    :func:`_oscillatory`.
     """
     a, b = q * r, q * R
-    poly = 1.0 + b + 0.5 * b * b
-    return 1.5 * poly * ((a + 1.0) * (b - 1.0) * np.exp(-a)
-                         - (a - 1.0) * (b + 1.0) * np.exp(a - 2.0 * b)) / (q * q * q * r * r)
+    # in place, the factors of a row (q) or a column (r) alone on their own shapes: the tables are
+    # what costs
+    grow = np.exp(a - 2.0 * b)
+    out = a + 1.0
+    out *= b - 1.0
+    out *= np.exp(-a)
+    a -= 1.0
+    a *= b + 1.0
+    a *= grow
+    out -= a
+    out *= 1.5 * (1.0 + b + 0.5 * b * b) / (q * q * q)
+    out /= r * r
+    return out
 
 
 def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:

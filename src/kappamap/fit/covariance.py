@@ -58,6 +58,16 @@ class Whitener:
         # on a loaded machine, ~20 ms for n = 25)
         self._inv_t = None if self.chol is None else np.linalg.inv(self.chol).T
 
+    def matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(M, L)``, both (n, n): whitening is ``v @ M`` [1 / lj length], colouring ``L @ v`` [lj length].
+
+        ``M = L^-T``; in the diagonal case ``M = diag(1 / sem)``, ``L = diag(sem)``.
+        """
+        if self._inv_t is None:
+            return np.diag(1.0 / self.sem), np.diag(self.sem)
+        assert self.chol is not None
+        return self._inv_t, self.chol
+
     def __call__(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
         """Whiten ``v`` of shape (..., n) [lj length] -> (..., n) [dimensionless]."""
         if self._inv_t is None:

@@ -44,7 +44,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kappamap.fit.search import Block, shell_basis
+from kappamap.fit.search import Block, stacked_classical_design
 
 __all__ = ["DilationScatter", "dilation_scatter", "with_dilation_variance", "MIN_SEEDS_DILATION"]
 
@@ -94,17 +94,14 @@ def dilation_scatter(blocks: Sequence[Block], r_out: float) -> DilationScatter:
         ``tau2 = 0`` when the seeds scatter no more than their stated errors,
         and NaN when a seed's design is singular.
     """
-    c, v = [], []
-    for b in blocks:
-        design = np.column_stack([b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)), b.whiten(b.x)])
-        gram = design.T @ design
-        try:
-            inv = np.linalg.inv(gram)
-        except np.linalg.LinAlgError:
-            return DilationScatter(math.nan, math.nan, len(blocks), (), ())
-        beta = inv @ (design.T @ b.y)
-        c.append(float(beta[1]))
-        v.append(float(inv[1, 1]))
+    st = stacked_classical_design(list(blocks), r_out)  # every seed's own fit at once
+    gram = np.matmul(st.design.transpose(0, 2, 1), st.design)
+    try:
+        inv = np.linalg.inv(gram)
+    except np.linalg.LinAlgError:
+        return DilationScatter(math.nan, math.nan, len(blocks), (), ())
+    beta = np.einsum("bij,bj->bi", inv, np.einsum("bnk,bn->bk", st.design, st.y))
+    c, v = [float(x) for x in beta[:, 1]], [float(x) for x in inv[:, 1, 1]]
     c_arr, v_arr = np.asarray(c), np.asarray(v)
     if not (np.all(np.isfinite(c_arr)) and np.all(v_arr > 0)):
         return DilationScatter(math.nan, math.nan, len(blocks), tuple(c), tuple(np.sqrt(np.abs(v_arr))))

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
 
-__all__ = ["Block", "Problem", "shell_basis", "Search", "search_kappa", "kappa_interval", "default_bounds",
+__all__ = ["Block", "Problem", "shell_basis", "StackedDesign", "stacked_classical_design", "Search", "search_kappa", "kappa_interval", "default_bounds",
            "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
 
 #: default search bound |kappa| <= factor * pi / (median shell spacing).
@@ -106,6 +106,51 @@ class Block:
     def basis(self, kappa2: NDArray[np.float64] | float, r_out: float) -> NDArray[np.float64]:
         """Whitened shell basis (see :func:`shell_basis`), shape (m, n) for ``kappa2`` of shape (m,)."""
         return self.whiten(shell_basis(self.x, self.spread, kappa2, r_out))
+
+
+@dataclass
+class StackedDesign:
+    """The classical design ``[b_classical(r), r]`` of every block, zero-padded to ``n_max`` shells.
+
+    Shapes: ``valid`` (n_blocks, n_max) bool (real shells); ``design`` (n_blocks, n_max, 2)
+    whitened [dimensionless]; ``y`` (n_blocks, n_max) whitened data; ``colour`` (n_blocks,
+    n_max, n_max) the Cholesky factors ``L`` [lj length]; ``sem`` (n_blocks, n_max) standard
+    errors [lj length] (1 in the padding).  Padded entries are zero, so batched linear
+    algebra on them gives each block's own result.
+    """
+
+    valid: NDArray[np.bool_]
+    design: NDArray[np.float64]
+    y: NDArray[np.float64]
+    colour: NDArray[np.float64]
+    sem: NDArray[np.float64]
+
+
+def stacked_classical_design(blocks: list[Block], r_out: float) -> StackedDesign:
+    """:class:`StackedDesign` of ``blocks``: one basis call and one batched whitening for all.
+
+    Parameters
+    ----------
+    blocks : list of Block
+        Whitened seed profiles.
+    r_out : float
+        Wall radius [lj length].
+    """
+    sizes = np.array([len(b.x) for b in blocks])
+    nb, n = len(blocks), int(sizes.max())
+    valid = np.arange(n)[None, :] < sizes[:, None]
+    raw = np.zeros((nb, 2, n))
+    # (b(r - 0) + b(r + 0)) / 2 is b(r) exactly, so blocks without spread may share the two-point call
+    raw[:, 0][valid] = shell_basis(np.concatenate([b.x for b in blocks]),
+                                   np.concatenate([b.spread for b in blocks]), 0.0, r_out)
+    raw[:, 1][valid] = np.concatenate([b.x for b in blocks])
+    whiten, colour = np.zeros((nb, n, n)), np.zeros((nb, n, n))
+    y, sem = np.zeros((nb, n)), np.ones((nb, n))
+    for j, (b, m) in enumerate(zip(blocks, sizes)):
+        whiten[j, :m, :m], colour[j, :m, :m] = b.whiten.matrices()
+        y[j, :m], sem[j, :m] = b.y, b.whiten.sem
+    return StackedDesign(valid=valid, design=np.matmul(raw, whiten).transpose(0, 2, 1), y=y, colour=colour,
+                         sem=sem)
 
 
 def _grid(s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:

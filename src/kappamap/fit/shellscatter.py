@@ -60,7 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kappamap.fit.covariance import Whitener
-from kappamap.fit.search import Block, shell_basis
+from kappamap.fit.search import Block, stacked_classical_design
 
 __all__ = ["ShellScatter", "shell_scatter", "with_shell_scale", "MIN_SEEDS_SHELL_SCATTER",
            "SHELL_SCATTER_PRIOR_DOF"]
@@ -105,20 +105,17 @@ class ShellScatter:
         return float(max(self.scale, default=1.0))
 
 
-def _match_shells(xs: Sequence[NDArray[np.float64]]) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
-    """Cluster index of every block's shells (clusters split where radii are more than half a spacing apart)."""
+def _match_shells(xs: Sequence[NDArray[np.float64]]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Cluster index of every shell, blocks concatenated (clusters split where radii are more than half a
+    spacing apart), and the clusters' mean radii."""
     spacings = np.concatenate([np.diff(x) for x in xs if len(x) > 1])
     h = float(np.median(spacings)) if spacings.size else 1.0
     flat = np.concatenate(xs)
     order = np.argsort(flat, kind="stable")
     cluster = np.empty(flat.size, dtype=np.int64)
     cluster[order] = np.concatenate([[0], np.cumsum(np.diff(flat[order]) > 0.5 * h)])
-    centres = np.array([flat[cluster == c].mean() for c in range(int(cluster.max()) + 1)])
-    out, start = [], 0
-    for x in xs:
-        out.append(cluster[start:start + len(x)])
-        start += len(x)
-    return out, centres
+    centres = np.bincount(cluster, weights=flat) / np.bincount(cluster)
+    return cluster, centres
 
 
 def _colour(w: Whitener, v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -146,54 +143,50 @@ def shell_scatter(blocks: Sequence[Block], r_out: float,
         Factors of 1 for shells held by fewer than
         :data:`MIN_SEEDS_SHELL_SCATTER` seeds and for a singular seed design.
     """
-    clusters, centres = _match_shells([b.x for b in blocks])
+    cluster, centres = _match_shells([b.x for b in blocks])
+    sizes = [len(b.x) for b in blocks]
+    starts = np.cumsum([0, *sizes])
     n_c = len(centres)
-    u, t2, v = [], [], []
-    amps = []
-    for b in blocks:
-        design = np.column_stack([b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)), b.whiten(b.x)])
-        q, r = np.linalg.qr(design)
-        if np.min(np.abs(np.diag(r))) <= 1e-12 * max(1.0, float(np.abs(r).max())):
-            ones = tuple(np.ones(len(bb.x)) for bb in blocks)
-            return ShellScatter(tuple(centres), (math.nan,) * n_c, (0,) * n_c, (1.0,) * n_c, ones,
-                                "a seed's classical design is singular: no shell scatter estimated")
-        beta = np.linalg.solve(r, q.T @ b.y)
-        resid_w = b.y - q @ (q.T @ b.y)
-        proj = np.eye(len(b.x)) - q @ q.T
-        lc = _colour(b.whiten, np.eye(len(b.x)))  # L (n, n)
-        cov_res = lc @ proj @ lc.T
-        sem = b.whiten.sem
-        u.append(_colour(b.whiten, resid_w))
-        t2.append(sem ** 2)
-        v.append(np.diag(cov_res) / sem ** 2)
-        amps.append(float(beta[0]))
-    a = np.asarray(amps)
+    # every seed's own fit at once: the blocks stacked and zero-padded (see StackedDesign)
+    st = stacked_classical_design(list(blocks), r_out)
+    q, r = np.linalg.qr(st.design)
+    diag = np.abs(np.diagonal(r, axis1=1, axis2=2))
+    if np.any(diag.min(axis=1) <= 1e-12 * np.maximum(1.0, np.abs(r).max(axis=(1, 2)))):
+        ones = tuple(np.ones(n) for n in sizes)
+        return ShellScatter(tuple(centres), (math.nan,) * n_c, (0,) * n_c, (1.0,) * n_c, ones,
+                            "a seed's classical design is singular: no shell scatter estimated")
+    qty = np.einsum("bnk,bn->bk", q, st.y)
+    beta = np.linalg.solve(r, qty[:, :, None])[:, :, 0]
+    resid_w = st.y - np.einsum("bnk,bk->bn", q, qty)
+    # coloured residual and the diagonal of its covariance L (I - Q Q^T) L^T
+    u_all = np.einsum("bij,bj->bi", st.colour, resid_w)
+    lq = np.matmul(st.colour, q)
+    cov_res = np.einsum("bij,bij->bi", st.colour, st.colour) - np.einsum("bik,bik->bi", lq, lq)
+    t2_all = st.sem ** 2
+    a = beta[:, 0]
     note = ""
     if not (np.all(np.isfinite(a)) and np.all(a > 0)):
         note = "a seed's classical amplitude is not positive: residuals not normalised by amplitude"
         a = np.ones_like(a)
-    num = np.zeros(n_c)
-    sw, swu, swv, sv = np.zeros(n_c), np.zeros(n_c), np.zeros(n_c), np.zeros(n_c)
-    count = np.zeros(n_c, dtype=np.int64)
-    for ci, ui, ti, vi, ai in zip(clusters, u, t2, v, a):
-        w = ai ** 2 / ti  # 1 / (sem / a)^2
-        np.add.at(sw, ci, w)
-        np.add.at(swu, ci, w * ui / ai)
-        np.add.at(swv, ci, w * vi)
-        np.add.at(sv, ci, vi)
-        np.add.at(count, ci, 1)
+    # shells of all blocks in block order (the order of ``cluster``)
+    u, t2, v = u_all[st.valid], t2_all[st.valid], (cov_res / t2_all)[st.valid]
+    a_shell = np.repeat(a, sizes)
+    w = a_shell ** 2 / t2  # 1 / (sem / a)^2
+    count = np.bincount(cluster, minlength=n_c)
     with np.errstate(all="ignore"):
-        u_bar = swu / sw
-        for ci, ui, ti, ai in zip(clusters, u, t2, a):
-            np.add.at(num, ci, (ai ** 2 / ti) * (ui / ai - u_bar[ci]) ** 2)
-        expected = sv - swv / sw
+        ua = u / a_shell
+        sw = np.bincount(cluster, weights=w, minlength=n_c)
+        u_bar = np.bincount(cluster, weights=w * ua, minlength=n_c) / sw
+        num = np.bincount(cluster, weights=w * (ua - u_bar[cluster]) ** 2, minlength=n_c)
+        expected = np.bincount(cluster, weights=v, minlength=n_c) - np.bincount(
+            cluster, weights=w * v, minlength=n_c) / sw
         ratio = np.where((count >= MIN_SEEDS_SHELL_SCATTER) & (expected > 0), num / expected, np.nan)
     dof = np.maximum(count - 1, 0)
     nu0 = max(0.0, float(prior_dof))
     with np.errstate(all="ignore"):
         post = (nu0 + dof * ratio) / (nu0 + dof)
     scale = np.where(np.isfinite(ratio), np.maximum(1.0, post), 1.0)
-    per_block = tuple(scale[ci] for ci in clusters)
+    per_block = tuple(scale[cluster[s:e]] for s, e in zip(starts[:-1], starts[1:]))
     return ShellScatter(tuple(float(c) for c in centres), tuple(float(x) for x in ratio),
                         tuple(int(d) for d in dof), tuple(float(s) for s in scale), per_block, note)
 
