@@ -31,7 +31,7 @@ from scipy.special import chdtrc
 from scipy.stats import t as student_t
 
 from kappamap.fit.classify import DecisionRule, classify
-from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whitener
+from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whiteners
 from kappamap.fit.dilation import MIN_SEEDS_DILATION, dilation_scatter, with_dilation_variance
 from kappamap.fit.shellscatter import (MIN_SEEDS_SHELL_SCATTER, SHELL_SCATTER_PRIOR_DOF, shell_scatter,
                                        with_shell_scale)
@@ -153,19 +153,22 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
             min_count: int, eigen_floor: float, dilation_nuisance: bool = False
             ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
     """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons."""
-    blocks, used, kinds, notes, dropped = [], [], [], [], []
+    selected, used, dropped = [], [], []
     for i, p in enumerate(profiles):
         shells, why = select_shells(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_min, r_max,
                                     min_count=min_count, cov=p.cov, r_spread=p.r_spread)
         if why:
             dropped.append(f"seed {i}: {why}" if len(profiles) > 1 else why)
             continue
-        whiten, kind, note = make_whitener(shells.sem, shells.cov, eigen_floor)
+        selected.append(shells)
+        used.append(i)
+    whiteners = make_whiteners([s.sem for s in selected], [s.cov for s in selected], eigen_floor)
+    blocks, kinds, notes = [], [], []
+    for i, shells, (whiten, kind, note) in zip(used, selected, whiteners):
         # a homogeneous dilation c r has the shell mean c r_mean exactly (r = the mean particle radius)
         nuisance = whiten(shells.r)[:, None] if dilation_nuisance else None
         blocks.append(Block(x=shells.r, spread=shells.spread, y=whiten(shells.d_r), whiten=whiten,
                             nuisance=nuisance))
-        used.append(i)
         kinds.append(kind)
         if note:
             notes.append(f"seed {i}: {note}" if len(profiles) > 1 else note)
@@ -475,27 +478,39 @@ def _d0_error(problem: Problem, k2: float, amps: NDArray[np.float64], r_in: floa
     """Linearised error of ``mean(amplitudes) * b(r_in; k2)`` from the Fisher matrix.
 
     Parameters are the amplitudes (one, or one per block) and, if
-    ``vary_kappa``, kappa2; the Jacobian is taken in whitened units.
+    ``vary_kappa``, kappa2; the Jacobian is taken in whitened units.  Its
+    columns never mix blocks (an amplitude column is its block's basis, zero
+    elsewhere), so the Fisher matrix ``J^T J`` is assembled from per-block dot
+    products instead of the padded Jacobian.
     """
     R = problem.r_out
     h = 1e-6 * max(1.0, abs(k2)) if k2 != 0 else 1e-8
     nb, shared = len(problem.blocks), problem.shared_amplitude
     n_amp = 1 if shared else nb
-    at = problem.bases(np.array([k2, k2 + h, k2 - h]))  # per block: rows b, b(k2 + h), b(k2 - h)
-    cols = []
-    for j in range(n_amp):
-        cols.append(np.concatenate([b[0] if (shared or i == j) else np.zeros(b.shape[1])
-                                    for i, b in enumerate(at)]))
-    if vary_kappa:
-        cols.append(np.concatenate([a * (b[1] - b[2]) / (2 * h) for a, b in zip(amps, at)]))
-    J = np.column_stack(cols)
-    b_in = float(screened_basis(r_in, k2, R))
+    k2s = np.array([k2, k2 + h, k2 - h]) if vary_kappa else np.array([k2])
+    at = problem.whitened_padded(k2s)  # (blocks, rows b, b(k2 + h), b(k2 - h), shells), zero padding
+    b0 = at[:, 0, :]
+    bb = np.einsum("bn,bn->b", b0, b0)
+    n_par = n_amp + int(vary_kappa)
+    fisher = np.zeros((n_par, n_par))
+    if shared:
+        fisher[0, 0] = bb.sum()
+    else:
+        fisher[np.arange(nb), np.arange(nb)] = bb
+    b_all = screened_basis(np.full(len(k2s), r_in), k2s, R)  # b(r_in) at the same kappa2 values
+    b_in = float(b_all[0])
     g = [b_in / n_amp] * n_amp
     if vary_kappa:
-        db_in = float((screened_basis(r_in, k2 + h, R) - screened_basis(r_in, k2 - h, R)) / (2 * h))
-        g.append(float(np.mean(amps)) * db_in)
+        dcol = np.asarray(amps, dtype=float)[:, None] * (at[:, 1, :] - at[:, 2, :]) / (2 * h)
+        cross = np.einsum("bn,bn->b", b0, dcol)
+        if shared:
+            fisher[0, -1] = fisher[-1, 0] = cross.sum()
+        else:
+            fisher[:nb, -1] = fisher[-1, :nb] = cross
+        fisher[-1, -1] = float(np.einsum("bn,bn->", dcol, dcol))
+        g.append(float(np.mean(amps)) * float((b_all[1] - b_all[2]) / (2 * h)))
     try:
-        cov = np.linalg.inv(J.T @ J) * scale2
+        cov = np.linalg.inv(fisher) * scale2
     except np.linalg.LinAlgError:
         return _NAN
     gv = np.asarray(g)

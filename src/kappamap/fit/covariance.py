@@ -25,13 +25,14 @@ the fit falls back to the diagonal and says so.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cholesky
 
-__all__ = ["Whitener", "regularise_covariance", "make_whitener", "COV_EIGEN_FLOOR"]
+__all__ = ["Whitener", "regularise_covariance", "make_whitener", "make_whiteners", "COV_EIGEN_FLOOR"]
 
 #: smallest eigenvalue of the shell correlation matrix, relative to its largest.
 COV_EIGEN_FLOOR = 1e-3
@@ -51,12 +52,17 @@ class Whitener:
 
     sem: NDArray[np.float64]
     chol: NDArray[np.float64] | None = None
+    chol_inv_t: NDArray[np.float64] | None = field(default=None, repr=False, compare=False)
+    """``L^-T`` when the caller has it already (computed here otherwise)."""
 
     def __post_init__(self) -> None:
         # L^-1 once (n is a few tens): whitening many basis vectors is then one matrix product.
         # (numpy's inv, not scipy's solve_triangular: the latter is slow with a threaded BLAS
         # on a loaded machine, ~20 ms for n = 25)
-        self._inv_t = None if self.chol is None else np.linalg.inv(self.chol).T
+        if self.chol is None:
+            self._inv_t = None
+        else:
+            self._inv_t = np.linalg.inv(self.chol).T if self.chol_inv_t is None else self.chol_inv_t
 
     def matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(M, L)``, both (n, n): whitening is ``v @ M`` [1 / lj length], colouring ``L @ v`` [lj length].
@@ -141,3 +147,59 @@ def make_whitener(sem: NDArray[np.float64], cov: NDArray[np.float64] | None,
         return (Whitener(sem=np.sqrt(np.diag(reg))), "diagonal",
                 "; ".join(filter(None, [note, f"Cholesky failed ({err}): diagonal used"])))
     return Whitener(sem=np.sqrt(np.diag(reg)), chol=chol), "full", note
+
+
+def make_whiteners(sems: Sequence[NDArray[np.float64]], covs: Sequence[NDArray[np.float64] | None],
+                   eigen_floor: float = COV_EIGEN_FLOOR) -> list[tuple[Whitener, str, str]]:
+    """:func:`make_whitener` of several profiles (the seeds of a point) at once.
+
+    The same results (to rounding), with the eigendecompositions, Cholesky
+    factorisations and inverses batched over the profiles with the same number
+    of shells and a finite covariance that needs no regularisation; any other
+    profile goes through :func:`make_whitener`.
+
+    Parameters
+    ----------
+    sems : sequence of ndarray, shape (n_i,)
+        Standard errors [lj length].
+    covs : sequence of ndarray, shape (n_i, n_i), or None
+        Covariances [lj length**2].
+    eigen_floor : float
+        See :func:`regularise_covariance`.
+
+    Returns
+    -------
+    list of (Whitener, str, str)
+        As :func:`make_whitener`, one per profile.
+    """
+    out: list[tuple[Whitener, str, str] | None] = [None] * len(sems)
+    by_size: dict[int, list[int]] = {}
+    for i, cov in enumerate(covs):
+        if cov is None or not np.all(np.isfinite(cov)):
+            out[i] = make_whitener(sems[i], cov, eigen_floor)
+        else:
+            by_size.setdefault(len(cov), []).append(i)
+    for idx in by_size.values():
+        c = np.array([covs[i] for i in idx], dtype=float)
+        c = 0.5 * (c + c.transpose(0, 2, 1))
+        sd = np.sqrt(np.diagonal(c, axis1=1, axis2=2))
+        outer = sd[:, :, None] * sd[:, None, :]
+        rho = c / outer
+        w = np.linalg.eigvalsh(rho)
+        plain = np.all(w >= eigen_floor * w[:, -1:], axis=1)  # nothing to raise
+        reg = rho * outer
+        chol = None
+        if plain.all():
+            try:
+                chol = np.linalg.cholesky(reg)
+            except np.linalg.LinAlgError:
+                chol = None
+        if chol is None:  # some profile needs the regularisation or fails: one by one, with the notes
+            for i in idx:
+                out[i] = make_whitener(sems[i], covs[i], eigen_floor)
+            continue
+        inv_t = np.linalg.inv(chol).transpose(0, 2, 1)
+        sem = np.sqrt(np.diagonal(reg, axis1=1, axis2=2))
+        for j, i in enumerate(idx):
+            out[i] = (Whitener(sem=sem[j].copy(), chol=chol[j], chol_inv_t=inv_t[j]), "full", "")
+    return [o for o in out if o is not None]

@@ -231,8 +231,11 @@ class Problem:
         """chi2 of the zero model (after the nuisance terms)."""
         return float(np.sum(self._y * self._y))
 
-    def _whitened_padded(self, kappa2: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Whitened shell bases of every block, padded: shape (n_blocks, m, n_max), for ``kappa2`` (m,)."""
+    def whitened_padded(self, kappa2: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Whitened shell bases of every block, padded: shape (n_blocks, m, n_max), for ``kappa2`` (m,).
+
+        Entries beyond a block's shells are zero.
+        """
         with np.errstate(all="ignore"):
             raw = screened_basis(self._quad[None, :], np.asarray(kappa2, dtype=float)[:, None], self.r_out)
         raw = raw.reshape(len(kappa2), len(self.blocks), 2 * self._n_max).transpose(1, 0, 2)
@@ -246,7 +249,7 @@ class Problem:
 
     def bases(self, kappa2: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """Whitened shell bases of every block, each of shape (m, n_block), for ``kappa2`` of shape (m,)."""
-        padded = self._whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))
+        padded = self.whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))
         return [padded[j, :, :n] for j, n in enumerate(self._sizes)]
 
     def fit(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -258,7 +261,7 @@ class Problem:
             chi2 of shape (m,) (inf where not finite) and amplitudes of shape
             (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
         """
-        B = self._whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))  # (n_blocks, m, n_max)
+        B = self.whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))  # (n_blocks, m, n_max)
         sby = np.einsum("bmn,bn->mb", B, self._y)
         sbb = np.einsum("bmn,bmn->mb", B, B)
         return self._profile(sby, sbb)

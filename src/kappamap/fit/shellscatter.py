@@ -214,8 +214,11 @@ def with_shell_scale(blocks: Sequence[Block], per_block: Sequence[NDArray[np.flo
             continue
         f = np.sqrt(s)
         old = b.whiten
-        chol = None if old.chol is None else f[:, None] * old.chol
-        new = Whitener(sem=old.sem * f, chol=chol)
+        if old.chol is None:
+            new = Whitener(sem=old.sem * f)
+        else:  # (F L)^-T = F^-1 L^-T: the inverse scaled, not recomputed
+            m, _ = old.matrices()
+            new = Whitener(sem=old.sem * f, chol=f[:, None] * old.chol, chol_inv_t=m / f[:, None])
         y = new(_colour(old, b.y))
         nuisance = None if b.nuisance is None else new(_colour(old, np.asarray(b.nuisance)).T).T
         out.append(replace(b, y=y, whiten=new, nuisance=nuisance))
