@@ -33,10 +33,12 @@ from pathlib import Path
 OUT = Path(__file__).resolve().parent / "results" / "workflow.json"
 
 AGGREGATE = """
-import json, resource, sys, time
+import contextlib, json, resource, sys, time
 from pathlib import Path
 import kappamap.phasemap as pm
 paths = sorted(Path(sys.argv[1]).glob("*.json"))
+pause = contextlib.ExitStack()  # the collector paused, as scripts/phase_map.py does around the aggregation
+pause.enter_context(pm.cyclic_gc_paused())
 t0 = time.perf_counter()
 records = pm.read_records(paths)
 t_read = time.perf_counter()
@@ -59,6 +61,7 @@ pm.build_crossover = timed("crossover_s", build_crossover)
 summary = pm.build_summary(records)
 pm.write_netcdf(summary, Path(sys.argv[1]) / "summary.nc")
 t2 = time.perf_counter()
+pause.close()
 print(json.dumps({"records": len(paths), "read_s": t_read - t0, "phase_map_s": t1 - t0, "summary_s": t2 - t1,
                   "total_s": t2 - t0, **{"summary_" + k: v for k, v in stage.items()},
                   "points": int(summary.sizes.get("phi", 0) and (summary["n_seeds"] > 0).sum()),

@@ -196,7 +196,8 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
     z = -k2 * delta**2
     ser = np.abs(z) <= Z_SERIES
     if ser.any():
-        out[ser] = _series_branch(r[ser], delta[ser], k2[ser], z[ser], R)
+        rs, ds, ks = r[ser], delta[ser], k2[ser]
+        out[ser] = _series_branch(z[ser], _series_scale(ks, R), rs**2, ds**3, rs * R * ds)
     osc = ~ser & (k2 > 0)
     if osc.any():
         out[osc] = _oscillatory(r[osc], delta[osc], np.sqrt(k2[osc]), R)
@@ -206,11 +207,16 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
     return out
 
 
-def _series_branch(r: NDArray, delta: NDArray, k2: NDArray, z: NDArray, R: float) -> NDArray:
-    """The power series form (|z| <= Z_SERIES); the modified branch is scaled by w(|kappa| R)."""
+def _series_scale(k2: NDArray, R: float) -> NDArray:
+    """Factor of the series form: w(|kappa| R) on the modified branch (kappa2 < 0), else 1."""
+    return np.where(k2 < 0, _w(np.sqrt(np.abs(k2)) * R), 1.0)
+
+
+def _series_branch(z: NDArray, scale: NDArray, r2: NDArray, delta3: NDArray, r_r_delta: NDArray) -> NDArray:
+    """The power series form (|z| <= Z_SERIES), from ``z``, :func:`_series_scale` and ``r**2``,
+    ``delta**3``, ``r R delta`` (given, so that the table path computes them once per row or column)."""
     f0, f1 = _series_f0_f1(z)
-    scale = np.where(k2 < 0, _w(np.sqrt(np.abs(k2)) * R), 1.0)
-    return scale * 3.0 / r**2 * (delta**3 * f1 + r * R * delta * f0)
+    return scale * 3.0 / r2 * (delta3 * f1 + r_r_delta * f0)
 
 
 def _oscillatory(r: NDArray, delta: NDArray, k: NDArray, R: float) -> NDArray:
@@ -282,11 +288,14 @@ def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
             out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
         if neg.any():
             out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
-    z = -k2[:, None] * delta[None, :] ** 2
-    ser = np.abs(z) <= Z_SERIES
+    # |z| = |k2| delta^2 exactly; z itself, the scale and the radial factors only where the series is used
+    delta2 = delta**2
+    ser = np.multiply.outer(np.abs(k2), delta2) <= Z_SERIES
     if ser.any():
         rows, cols = np.nonzero(ser)
-        out[rows, cols] = _series_branch(r[cols], delta[cols], k2[rows], z[rows, cols], R)
+        z = -k2[rows] * delta2[cols]
+        r2, delta3, r_r_delta = r**2, delta**3, r * R * delta
+        out[rows, cols] = _series_branch(z, _series_scale(k2, R)[rows], r2[cols], delta3[cols], r_r_delta[cols])
     return out
 
 

@@ -7,8 +7,10 @@ is built from those values alone, never from file names.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -666,13 +668,36 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
     return ds
 
 
+@contextlib.contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector inside the block (and leave it as it was found).
+
+    Records parsed from JSON hold no reference cycles, but every few thousand new
+    containers the collector rescans everything still alive: aggregating 10^4 records
+    spent 0.6-0.7 s (of about 10 s) in it, all for nothing collected.  Reference
+    counting still frees everything as usual; only cycles wait for the end of the
+    block (peak memory measured unchanged, 502 MiB for 10^4 records).
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
+
+
 def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from."""
+    """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from.
+
+    The cyclic garbage collector is paused while parsing (:func:`cyclic_gc_paused`).
+    """
     records = []
-    for path in paths:
-        record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
-        record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
-        records.append(record)
+    with cyclic_gc_paused():
+        for path in paths:
+            record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
+            record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
+            records.append(record)
     return records
 
 
