@@ -76,7 +76,7 @@ __all__ = [
 
 #: Largest ``|kappa2| * (r_out - r)**2`` at which the power series is used.
 Z_SERIES = 1.0
-_N_SERIES = 14  # terms; the remainder at |z| = 1 is below 1e-30
+_N_SERIES = 11  # terms; the first one left out is below 4e-23 at |z| = 1 (double precision: 1.1e-16)
 
 
 def classical_basis(r: ArrayLike, r_out: float) -> NDArray[np.float64]:
