@@ -282,15 +282,18 @@ def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
     """
     out = np.empty((len(k2), len(r)), dtype=float)
     delta = R - r
-    pos, neg = k2 > 0, k2 < 0
+    delta2 = delta**2
+    # |z| = |k2| delta^2 exactly; a row whose every |z| is within Z_SERIES is all series
+    abs_k2 = np.abs(k2)
+    closed = abs_k2 * delta2.max() > Z_SERIES
+    pos, neg = closed & (k2 > 0), closed & (k2 < 0)
     with np.errstate(all="ignore"):
         if pos.any():
             out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
         if neg.any():
             out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
-    # |z| = |k2| delta^2 exactly; z itself, the scale and the radial factors only where the series is used
-    delta2 = delta**2
-    ser = np.multiply.outer(np.abs(k2), delta2) <= Z_SERIES
+    # z itself, the scale and the radial factors only where the series is used
+    ser = np.multiply.outer(abs_k2, delta2) <= Z_SERIES
     if ser.any():
         rows, cols = np.nonzero(ser)
         z = -k2[rows] * delta2[cols]
