@@ -322,3 +322,22 @@ def test_reference_basis_is_the_package_basis_on_both_branches_and_the_series():
     ref = ref_screened_basis(r[None, :], k2[:, None], r_out)
     row_max = np.abs(ref).max(axis=1, keepdims=True)
     assert np.all(np.isfinite(table)) and np.all(np.abs(table - ref) <= 1e-13 * row_max)
+
+
+def test_seed_mean_is_numpys_nanmean_bit_for_bit():
+    """The summary's seed means (kappamap.phasemap._seed_mean) against np.nanmean: missing values,
+    NaN, infinities, magnitudes from 1e-5 to 1e5, 1 to 11 seeds."""
+    from kappamap.phasemap import _seed_mean
+
+    rng = np.random.default_rng(1)
+    for n in range(1, 12):
+        for _ in range(100):
+            values = list(rng.normal(size=n) * 10 ** rng.uniform(-5, 5))
+            if rng.random() < 0.3:
+                values[rng.integers(n)] = math.nan
+            if rng.random() < 0.05:
+                values[rng.integers(n)] = math.inf
+            members = [{"pack": {"p": v}} for v in values] + [{"pack": {}}]  # one seed without the value
+            ref = float(np.nanmean(values)) if np.isfinite(values).any() else math.nan
+            got = _seed_mean(members, ("pack", "p"))
+            assert (math.isnan(ref) and math.isnan(got)) or got == ref, (values, got, ref)
