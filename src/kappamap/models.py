@@ -292,12 +292,17 @@ def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
             out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
         if neg.any():
             out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
-    # z itself, the scale and the radial factors only where the series is used
-    ser = np.multiply.outer(abs_k2, delta2) <= Z_SERIES
+    r2, delta3, r_r_delta = r**2, delta**3, r * R * delta
+    if not closed.all():  # whole rows of series: dense, the same arithmetic as the patch below
+        k2_ser = k2[~closed]
+        out[~closed] = _series_branch(np.multiply.outer(-k2_ser, delta2), _series_scale(k2_ser, R)[:, None],
+                                      r2, delta3, r_r_delta)
+    # the other rows' series elements: z, the scale and the radial factors only where it is used
+    ser = np.multiply.outer(abs_k2[closed], delta2) <= Z_SERIES
     if ser.any():
         rows, cols = np.nonzero(ser)
+        rows = np.flatnonzero(closed)[rows]
         z = -k2[rows] * delta2[cols]
-        r2, delta3, r_r_delta = r**2, delta**3, r * R * delta
         out[rows, cols] = _series_branch(z, _series_scale(k2, R)[rows], r2[cols], delta3[cols], r_r_delta[cols])
     return out
 
