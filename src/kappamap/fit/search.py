@@ -40,8 +40,8 @@ from numpy.typing import NDArray
 from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
 
-__all__ = ["Block", "Problem", "shell_basis", "StackedDesign", "stacked_classical_design", "Search", "search_kappa", "kappa_interval", "default_bounds",
-           "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
+__all__ = ["Block", "Problem", "shell_basis", "StackedDesign", "stacked_classical_design", "Search", "search_kappa",
+           "kappa_interval", "default_bounds", "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
 
 #: default search bound |kappa| <= factor * pi / (median shell spacing).
 DEFAULT_KAPPA_MAX_FACTOR = 0.5
