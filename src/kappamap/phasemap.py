@@ -681,7 +681,7 @@ def cyclic_gc_paused() -> Iterator[None]:
     containers the collector rescans everything still alive: aggregating 10^4 records
     spent 0.6-0.7 s (of about 10 s) in it, all for nothing collected.  Reference
     counting still frees everything as usual; only cycles wait for the end of the
-    block (peak memory measured unchanged, 502 MiB for 10^4 records).
+    block (peak memory measured unchanged, about 500 MiB for 10^4 records).
     """
     collecting = gc.isenabled()
     gc.disable()
