@@ -76,7 +76,7 @@ __all__ = [
 
 #: Largest ``|kappa2| * (r_out - r)**2`` at which the power series is used.
 Z_SERIES = 1.0
-_N_SERIES = 14  # terms; the remainder at |z| = 1 is below 1e-30
+_N_SERIES = 11  # terms; the first one left out is below 4e-23 at |z| = 1 (double precision: 1.1e-16)
 
 
 def classical_basis(r: ArrayLike, r_out: float) -> NDArray[np.float64]:
@@ -144,17 +144,20 @@ def classical_from_d0(r: ArrayLike, d0: float, r_in: float, r_out: float) -> NDA
 
 _SERIES_C0 = [1.0 / math.factorial(2 * k + 1) for k in range(_N_SERIES)]
 _SERIES_C1 = [2.0 * (k + 1) / math.factorial(2 * k + 3) for k in range(_N_SERIES)]
+_SERIES_C01 = np.array([_SERIES_C0, _SERIES_C1]).T[:, :, None]  # (term, series, 1)
 
 
 def _series_f0_f1(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Power series of F0(z) = sum z^k/(2k+1)! and F1(z) = sum 2(k+1) z^k/(2k+3)!."""
-    c0, c1 = _SERIES_C0, _SERIES_C1
-    f0 = np.full_like(z, c0[-1])
-    f1 = np.full_like(z, c1[-1])
+    # both series in one Horner loop over a (2, n) array: the same operations per element as two
+    # loops, half the numpy calls (the arrays are short, so the calls are the cost)
+    z = np.asarray(z, dtype=float)
+    flat = z.reshape(1, -1)
+    f = np.repeat(_SERIES_C01[-1], flat.shape[1], axis=1)
     for k in range(_N_SERIES - 2, -1, -1):
-        f0 = f0 * z + c0[k]
-        f1 = f1 * z + c1[k]
-    return f0, f1
+        f *= flat
+        f += _SERIES_C01[k]
+    return f[0].reshape(z.shape), f[1].reshape(z.shape)
 
 
 def _w(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -193,7 +196,8 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
     z = -k2 * delta**2
     ser = np.abs(z) <= Z_SERIES
     if ser.any():
-        out[ser] = _series_branch(r[ser], delta[ser], k2[ser], z[ser], R)
+        rs, ds, ks = r[ser], delta[ser], k2[ser]
+        out[ser] = _series_branch(z[ser], _series_scale(ks, R), rs**2, ds**3, rs * R * ds)
     osc = ~ser & (k2 > 0)
     if osc.any():
         out[osc] = _oscillatory(r[osc], delta[osc], np.sqrt(k2[osc]), R)
@@ -203,11 +207,16 @@ def screened_basis(r: ArrayLike, kappa2: ArrayLike, r_out: float) -> NDArray[np.
     return out
 
 
-def _series_branch(r: NDArray, delta: NDArray, k2: NDArray, z: NDArray, R: float) -> NDArray:
-    """The power series form (|z| <= Z_SERIES); the modified branch is scaled by w(|kappa| R)."""
+def _series_scale(k2: NDArray, R: float) -> NDArray:
+    """Factor of the series form: w(|kappa| R) on the modified branch (kappa2 < 0), else 1."""
+    return np.where(k2 < 0, _w(np.sqrt(np.abs(k2)) * R), 1.0)
+
+
+def _series_branch(z: NDArray, scale: NDArray, r2: NDArray, delta3: NDArray, r_r_delta: NDArray) -> NDArray:
+    """The power series form (|z| <= Z_SERIES), from ``z``, :func:`_series_scale` and ``r**2``,
+    ``delta**3``, ``r R delta`` (given, so that the table path computes them once per row or column)."""
     f0, f1 = _series_f0_f1(z)
-    scale = np.where(k2 < 0, _w(np.sqrt(np.abs(k2)) * R), 1.0)
-    return scale * 3.0 / r**2 * (delta**3 * f1 + r * R * delta * f0)
+    return scale * 3.0 / r2 * (delta3 * f1 + r_r_delta * f0)
 
 
 def _oscillatory(r: NDArray, delta: NDArray, k: NDArray, R: float) -> NDArray:
@@ -215,11 +224,28 @@ def _oscillatory(r: NDArray, delta: NDArray, k: NDArray, R: float) -> NDArray:
 
     With j1(x) = (sin x - x cos x)/x^2 and y1(x) = -(cos x + x sin x)/x^2 the
     cross product is [(1 + k^2 r R) sin(k (R - r)) - k (R - r) cos(k (R - r))] / (k^2 r R)^2:
-    one sine and one cosine, no cancellation between large products as k r grows.
+    no cancellation between large products as k r grows.  Sine and cosine come
+    from one tangent of the half phase, ``t = tan(u / 2)``: ``sin u = 2 t / (1 + t^2)``,
+    ``cos u = (1 - t^2) / (1 + t^2)`` (numpy's float64 tangent is vectorised, its
+    sine and cosine are not; the values agree to a few 1e-16 of a row's largest).
+    ``r``, ``delta`` and ``k`` broadcast (a row vector of radii against a column of
+    ``k`` gives the table); the factors of ``r`` or ``k`` alone are computed on
+    their own shapes, the rest in place.
     """
     phase = k * delta
+    t = np.tan(0.5 * phase)
+    tt = t * t
     k2 = k * k
-    return 3.0 * ((1.0 + k2 * r * R) * np.sin(phase) - phase * np.cos(phase)) / (k2 * k * r * r)
+    out = k2 * ((2.0 * R) * r)
+    out += 2.0
+    out *= t
+    phase *= 1.0 - tt
+    out -= phase
+    tt += 1.0
+    out /= tt
+    out *= 3.0 / (k2 * k)
+    out /= r * r
+    return out
 
 
 def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
@@ -228,12 +254,23 @@ def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
     With w(b) = e^{-b} (1 + b + b^2/2), i1(x) = (x cosh x - sinh x)/x^2 and
     k1(x) = (pi/2) e^{-x} (x + 1)/x^2 the e^{-a-b} terms cancel, leaving
     3 (1 + b + b^2/2) [(a+1)(b-1) e^{-a} - (a-1)(b+1) e^{a-2b}] / (2 q^3 r^2):
-    two exponentials, no overflow since a < b.
+    two exponentials, no overflow since a < b.  ``r`` and ``q`` broadcast as in
+    :func:`_oscillatory`.
     """
     a, b = q * r, q * R
-    poly = 1.0 + b + 0.5 * b * b
-    return 1.5 * poly * ((a + 1.0) * (b - 1.0) * np.exp(-a)
-                         - (a - 1.0) * (b + 1.0) * np.exp(a - 2.0 * b)) / (q * q * q * r * r)
+    # in place, the factors of a row (q) or a column (r) alone on their own shapes: the tables are
+    # what costs
+    grow = np.exp(a - 2.0 * b)
+    out = a + 1.0
+    out *= b - 1.0
+    out *= np.exp(-a)
+    a -= 1.0
+    a *= b + 1.0
+    a *= grow
+    out -= a
+    out *= 1.5 * (1.0 + b + 0.5 * b * b) / (q * q * q)
+    out /= r * r
+    return out
 
 
 def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
@@ -245,17 +282,28 @@ def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
     """
     out = np.empty((len(k2), len(r)), dtype=float)
     delta = R - r
-    pos, neg = k2 > 0, k2 < 0
+    delta2 = delta**2
+    # |z| = |k2| delta^2 exactly; a row whose every |z| is within Z_SERIES is all series
+    abs_k2 = np.abs(k2)
+    closed = abs_k2 * delta2.max() > Z_SERIES
+    pos, neg = closed & (k2 > 0), closed & (k2 < 0)
     with np.errstate(all="ignore"):
         if pos.any():
             out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
         if neg.any():
             out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
-    z = -k2[:, None] * delta[None, :] ** 2
-    ser = np.abs(z) <= Z_SERIES
+    r2, delta3, r_r_delta = r**2, delta**3, r * R * delta
+    if not closed.all():  # whole rows of series: dense, the same arithmetic as the patch below
+        k2_ser = k2[~closed]
+        out[~closed] = _series_branch(np.multiply.outer(-k2_ser, delta2), _series_scale(k2_ser, R)[:, None],
+                                      r2, delta3, r_r_delta)
+    # the other rows' series elements: z, the scale and the radial factors only where it is used
+    ser = np.multiply.outer(abs_k2[closed], delta2) <= Z_SERIES
     if ser.any():
         rows, cols = np.nonzero(ser)
-        out[rows, cols] = _series_branch(r[cols], delta[cols], k2[rows], z[rows, cols], R)
+        rows = np.flatnonzero(closed)[rows]
+        z = -k2[rows] * delta2[cols]
+        out[rows, cols] = _series_branch(z, _series_scale(k2, R)[rows], r2[cols], delta3[cols], r_r_delta[cols])
     return out
 
 

@@ -7,8 +7,10 @@ is built from those values alone, never from file names.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -153,8 +155,13 @@ def _get(record: Mapping[str, Any], path: tuple[str, ...]) -> Any:
 
 def _seed_mean(members: list[Mapping[str, Any]], path: tuple[str, ...]) -> float:
     """Mean over seeds of one record value; NaN where no seed recorded it."""
-    values = [float(v) for v in (_get(m, path) for m in members) if v is not None]
-    return float(np.nanmean(values)) if values and np.isfinite(values).any() else float("nan")
+    values = np.array([float(v) for v in (_get(m, path) for m in members) if v is not None])
+    if not (values.size and np.isfinite(values).any()):
+        return float("nan")
+    # np.nanmean's arithmetic (NaN as 0 in the sum, divided by the count of the others) without
+    # its overhead, which was 0.1 s of the summary of 10^4 runs
+    kept = ~np.isnan(values)
+    return float(np.add.reduce(np.where(kept, values, 0.0)) / np.count_nonzero(kept))
 
 
 def _coordinates(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -666,13 +673,36 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
     return ds
 
 
+@contextlib.contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector inside the block (and leave it as it was found).
+
+    Records parsed from JSON hold no reference cycles, but every few thousand new
+    containers the collector rescans everything still alive: aggregating 10^4 records
+    spent 0.6-0.7 s (of about 10 s) in it, all for nothing collected.  Reference
+    counting still frees everything as usual; only cycles wait for the end of the
+    block (peak memory measured unchanged, about 500 MiB for 10^4 records).
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
+
+
 def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from."""
+    """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from.
+
+    The cyclic garbage collector is paused while parsing (:func:`cyclic_gc_paused`).
+    """
     records = []
-    for path in paths:
-        record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
-        record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
-        records.append(record)
+    with cyclic_gc_paused():
+        for path in paths:
+            record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
+            record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
+            records.append(record)
     return records
 
 
