@@ -62,8 +62,8 @@ __all__ = ["ShellScatter", "shell_scatter", "with_shell_variance", "MIN_SEEDS_SH
 MIN_SEEDS_SHELL_SCATTER = 3
 #: refits of the seeds' amplitudes to their common shape.
 _SHAPE_ITERATIONS = 3
-#: bisection steps of the Paule-Mandel equation (in log tau2; relative precision about 1e-9).
-_PM_STEPS = 80
+#: bisection steps of the Paule-Mandel equation (in log tau2 over a bracket of about e^35: 3e-11 relative).
+_PM_STEPS = 40
 
 
 @dataclass(frozen=True)
@@ -140,10 +140,12 @@ def paule_mandel(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.f
     ok = np.isfinite(u) & np.isfinite(v) & (v > 0)
     n = ok.sum(axis=0)
     uu, vv = np.where(ok, u, 0.0), np.where(ok, v, 1.0)
+    okf = ok.astype(float)
 
     def q(t2: NDArray[np.float64]) -> NDArray[np.float64]:
-        w = np.where(ok, 1.0 / (vv + t2), 0.0)
-        mean = (w * uu).sum(axis=0) / np.where(w.sum(axis=0) > 0, w.sum(axis=0), 1.0)
+        w = okf / (vv + t2)
+        sw = w.sum(axis=0)
+        mean = (w * uu).sum(axis=0) / np.where(sw > 0, sw, 1.0)
         return (w * (uu - mean) ** 2).sum(axis=0)
 
     target = np.maximum(n - 1, 0).astype(float)
@@ -151,14 +153,17 @@ def paule_mandel(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.f
     need = (n >= MIN_SEEDS_SHELL_SCATTER) & (q(np.zeros(u.shape[1])) > target)
     if not need.any():
         return tau2
-    spread = np.where(ok, (uu - (uu * ok).sum(axis=0) / np.maximum(n, 1)) ** 2, 0.0).sum(axis=0)
-    lo = np.log(np.where(need, 1e-12 * np.nanmax(np.where(ok, vv, np.nan), axis=0), 1.0))
-    hi = np.log(np.where(need, spread + np.nanmax(np.where(ok, vv, np.nan), axis=0), 1.0))
+    ok, uu, vv, target = ok[:, need], uu[:, need], vv[:, need], target[need]  # only the shells with excess
+    okf = ok.astype(float)
+    spread = np.where(ok, (uu - (uu * ok).sum(axis=0) / ok.sum(axis=0)) ** 2, 0.0).sum(axis=0)
+    v_max = np.where(ok, vv, 0.0).max(axis=0)
+    lo, hi = np.log(1e-12 * v_max), np.log(spread + v_max)
     for _ in range(_PM_STEPS):  # Q decreases in tau2: bisect in log tau2, all shells at once
         mid = 0.5 * (lo + hi)
         above = q(np.exp(mid)) > target
         lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
-    return np.where(need, np.exp(0.5 * (lo + hi)), 0.0)
+    tau2[need] = np.exp(0.5 * (lo + hi))
+    return tau2
 
 
 def shell_scatter(blocks: Sequence[Block], r_out: float) -> ShellScatter:
@@ -179,7 +184,9 @@ def shell_scatter(blocks: Sequence[Block], r_out: float) -> ShellScatter:
     clusters, centres = _match_shells([b.x for b in blocks])
     n_c = len(centres)
     data = [_colour(b.whiten, b.y) for b in blocks]  # shell means [lj length]
-    classical = [b.whiten(shell_basis(b.x, b.spread, 0.0, r_out)) for b in blocks]
+    # one basis call for all seeds ((b(r - 0) + b(r + 0)) / 2 is b(r) exactly for shells without spread)
+    raw = shell_basis(np.concatenate([b.x for b in blocks]), np.concatenate([b.spread for b in blocks]), 0.0, r_out)
+    classical = [b.whiten(part) for b, part in zip(blocks, np.split(raw, np.cumsum([len(b.x) for b in blocks])[:-1]))]
     norms = np.array([float(g @ g) for g in classical])
     if not np.all(np.isfinite(norms) & (norms > 0)):
         zeros = tuple(np.zeros(len(b.x)) for b in blocks)
@@ -193,13 +200,14 @@ def shell_scatter(blocks: Sequence[Block], r_out: float) -> ShellScatter:
         # every seed = its amplitude times one common shape m (whatever it is: classical or screened);
         # the amplitudes are refitted to m, so that a seed's amplitude error does not leave a part of
         # a strong common signal in its residual
+        flat_c = np.concatenate(clusters)
+        flat_d = np.concatenate(data)
+        flat_p = np.concatenate([b.whiten.sem ** -2 for b in blocks])  # precision of each shell mean
+        owner = np.repeat(np.arange(len(blocks)), [len(b.x) for b in blocks])
         for _ in range(_SHAPE_ITERATIONS):
-            wsum, wm = np.zeros(n_c), np.zeros(n_c)
-            for ci, d, b, aj in zip(clusters, data, blocks, a):
-                w = aj ** 2 / b.whiten.sem ** 2
-                np.add.at(wsum, ci, w)
-                np.add.at(wm, ci, w * d / aj)
-            shape = wm / wsum
+            w = a[owner] ** 2 * flat_p
+            shape = (np.bincount(flat_c, weights=w * flat_d / a[owner], minlength=n_c)
+                     / np.bincount(flat_c, weights=w, minlength=n_c))
             for j, (ci, b) in enumerate(zip(clusters, blocks)):
                 g = b.whiten(shape[ci])
                 a[j] = float(g @ b.y) / float(g @ g)
