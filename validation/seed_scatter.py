@@ -34,6 +34,7 @@ import argparse
 import collections
 import json
 import math
+import pickle
 import sys
 from pathlib import Path
 
@@ -46,7 +47,7 @@ from kappamap.profile import radial_displacement, shell_average
 from kappamap.shellnoise import ERROR_MODEL, shell_covariance, variance_factor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import git_commit, write_results  # noqa: E402
+from common import find_runs, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -73,8 +74,9 @@ def run_features(run_dir: Path, wall_exclusion: float, shell_width: float = 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = sc.cov / np.outer(sd, sd)
     p = record["parameters"]
-    return dict(k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
+    return dict(n_atoms=int(p["n_atoms"]), k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
                 inflation=float(record["inflation"]["inflation_percent"]), r_out=r_out,
+                pressure_over_k_n=float(record.get("pack", {}).get("pressure_over_k_n", math.nan)),
                 r_in=float(rd.r_in), d_r=sa.d_r, r_mean=sa.r_mean, r_std=sa.r_std, count=sa.count,
                 var_ind=sc.var_independent, var_spec=np.diag(sc.cov).copy(), corr=corr,
                 method=sc.method, shrinkage=sc.shrinkage)
@@ -183,27 +185,46 @@ def neighbour_correlation(groups: dict, keys: list, n_shells: int) -> dict:
             "seed_lag2": seed_c[1], "estimated_lag2": est_c[1]}
 
 
-def collect(runs_dir: Path, wall_exclusion: float) -> dict:
+def collect(runs_dir: Path, wall_exclusion: float, cache: Path | None = None) -> dict:
+    """Features of every converged run below ``runs_dir``, grouped by point (N, k_n, phi, inflation).
+
+    Runs are found by their records (:func:`common.find_runs`), not by path
+    names.  With ``cache`` the features are read from / written to that pickle
+    (keyed by the runs directory and the wall exclusion), so a second analysis
+    does not rebuild the profiles.
+    """
+    key = (str(Path(runs_dir).resolve()), float(wall_exclusion))
+    store: dict = {}
+    if cache is not None and cache.exists():
+        store = pickle.loads(cache.read_bytes())
+        if key in store:
+            return store[key]
     groups: dict = collections.defaultdict(list)
-    for record in sorted(runs_dir.glob("protocol~*/n_atoms~*/k_n~*/phi~*/drag_ratio~*/seed~*/inflation~*/run.json")):
-        run_dir = record.parent
-        if not (run_dir / "state.dump").exists() or not (run_dir.parent / "pack" / "state.dump").exists():
+    for run_dir in find_runs(runs_dir):
+        record = json.loads((run_dir / "run.json").read_text())
+        if "inflation" not in record or not (run_dir.parent / "pack" / "state.dump").exists():
+            continue
+        if not (record.get("pack", {}).get("converged", True)
+                and record["inflation"].get("converged", True)):
             continue
         f = run_features(run_dir, wall_exclusion)
-        groups[(f["k_n"], f["phi"], f["inflation"])].append(f)
+        groups[(f["n_atoms"], f["k_n"], f["phi"], f["inflation"])].append(f)
+    groups = dict(groups)
+    if cache is not None:
+        store[key] = groups
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_bytes(pickle.dumps(store))
     return groups
-
-
 
 
 def analyse(groups: dict, n_shells: int) -> dict:
     keys = sorted(groups)
-    out: dict = {"points": [dict(k_n=k[0], phi=k[1], inflation=k[2], seeds=len(groups[k]))
+    out: dict = {"points": [dict(n_atoms=k[0], k_n=k[1], phi=k[2], inflation=k[3], seeds=len(groups[k]))
                             for k in keys]}
     shells = []
     r_edges = np.arange(n_shells + 1, dtype=float)
-    infl = sorted({k[2] for k in keys})
-    subsets = {"pooled": keys, **{f"inflation_{i:g}": [k for k in keys if k[2] == i] for i in infl}}
+    infl = sorted({k[3] for k in keys})
+    subsets = {"pooled": keys, **{f"inflation_{i:g}": [k for k in keys if k[3] == i] for i in infl}}
     tables: dict = {}
     for base in ("independent", "spectral"):
         tables[base] = {}
@@ -215,13 +236,13 @@ def analyse(groups: dict, n_shells: int) -> dict:
         cv: dict = {}
         coefs = {}
         for fold in (0, 1):
-            train = [k for k in keys if FOLDS.get((k[0], k[1])) == fold]
+            train = [k for k in keys if FOLDS.get((k[1], k[2])) == fold]
             coefs[fold] = fit_correction(groups, train, n_shells, base)
         for name, ks in subsets.items():
             num = np.zeros(n_shells)
             dof = np.zeros(n_shells)
             for fold in (0, 1):
-                test = [k for k in ks if FOLDS.get((k[0], k[1])) == 1 - fold]
+                test = [k for k in ks if FOLDS.get((k[1], k[2])) == 1 - fold]
                 t = ratio_table(groups, test, n_shells, base, coefs[fold])
                 f = t["dof"] > 0
                 num[f] += t["ratio"][f] * t["dof"][f]
@@ -240,8 +261,8 @@ def analyse(groups: dict, n_shells: int) -> dict:
         for degree in (0, 1, 2):
             nll = 0.0
             for fold in (0, 1):
-                train = [k for k in keys if FOLDS.get((k[0], k[1])) == fold]
-                test = [k for k in keys if FOLDS.get((k[0], k[1])) == 1 - fold]
+                train = [k for k in keys if FOLDS.get((k[1], k[2])) == fold]
+                test = [k for k in keys if FOLDS.get((k[1], k[2])) == 1 - fold]
                 c = fit_correction(groups, train, n_shells, base, degree)
                 nll += neg_log_likelihood(groups, test, n_shells, base, c) / 2
             selection[f"{base}_degree{degree}"] = nll
@@ -252,6 +273,295 @@ def analyse(groups: dict, n_shells: int) -> dict:
         shells.append({"shell": k, "r_lo": r_edges[k], "r_hi": r_edges[k + 1]})
     out["shells"] = shells
     return out
+
+
+#: Terms of log g that the size analysis compares (``--by-n``); each is a
+#: function of the shell rows (see :func:`shell_rows`), "x" = r_mean / r_out.
+SIZE_TERMS = {
+    "x": lambda t: t["x"],
+    "log_n": lambda t: np.log(t["n_atoms"] / 4000.0),
+    "cut_shell": lambda t: (t["rank_from_cut"] == 0).astype(float),
+    "wall_decay": lambda t: np.exp(-t["d_cut"] / 1.4),
+    "log_count": lambda t: np.log(t["count"] / 100.0),
+    "log_p": lambda t: np.log(t["pressure_over_k_n"] / 1e-3),
+    "x2": lambda t: t["x"] ** 2,
+    "x_times_log_n": lambda t: t["x"] * np.log(t["n_atoms"] / 4000.0),
+    "x2_times_log_n": lambda t: t["x"] ** 2 * np.log(t["n_atoms"] / 4000.0),
+}
+#: Candidate models of log g: the terms besides the constant.
+SIZE_MODELS = {
+    "refit_x": ("x",),
+    "x_log_n": ("x", "log_n"),
+    "x_cut_shell": ("x", "cut_shell"),
+    "x_wall_decay": ("x", "wall_decay"),
+    "x_log_count": ("x", "log_count"),
+    "x_log_p": ("x", "log_p"),
+    "x_log_n_cut_shell": ("x", "log_n", "cut_shell"),
+    "quadratic_x": ("x", "x2"),
+    "linear_x_by_log_n": ("x", "log_n", "x_times_log_n"),
+    "quadratic_x_by_log_n": ("x", "x2", "log_n", "x_times_log_n", "x2_times_log_n"),
+}
+
+
+#: Bands of x = r_mean / r_out of the per-N tables (dimensionless).
+X_BANDS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def case_label(k_n: float, phi: float) -> str:
+    return f"k_n={k_n:g},phi={phi:g}"
+
+
+def shell_rows(groups: dict, wall_exclusion: float, correction=None) -> dict:
+    """One row per (point, fitted shell): seed scatter, dof and stated variances.
+
+    ``v_ind`` is the mean independent-particle variance of the point's seeds,
+    ``v_model`` the mean variance the model with ``correction`` states
+    (default ``DEFAULT_CORRECTION``: the current error model).  Positions:
+    ``rank_from_centre`` / ``rank_from_cut`` count the fitted shells from the
+    innermost one and from the partial shell next to the wall exclusion (0);
+    ``d_cut`` is the distance of the shell's mean radius from the cut
+    ``r_out - wall_exclusion`` [lj length].
+    """
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+    correction = DEFAULT_CORRECTION if correction is None else correction
+    cols = collections.defaultdict(list)
+    for key in sorted(groups):
+        runs = groups[key]
+        n_sh = min(len(r["d_r"]) for r in runs)
+        ps_ind = point_sums(runs, n_sh, "independent", None)
+        ps_mod = point_sums(runs, n_sh, "independent", correction)
+        r_out = float(np.mean([r["r_out"] for r in runs]))
+        fitted = np.nonzero(ps_ind["dof"] > 0)[0]
+        count = np.mean([r["count"][:n_sh] for r in runs], 0)
+        pk = float(np.nanmean([r.get("pressure_over_k_n", math.nan) for r in runs]))
+        for i, k in enumerate(fitted):
+            cols["n_atoms"].append(key[0])
+            cols["k_n"].append(key[1])
+            cols["phi"].append(key[2])
+            cols["inflation"].append(key[3])
+            cols["seeds"].append(len(runs))
+            cols["pressure_over_k_n"].append(pk)
+            cols["shell"].append(int(k))
+            cols["r_out"].append(r_out)
+            cols["x"].append(float(ps_ind["x"][k]))
+            cols["r_mean"].append(float(ps_ind["x"][k] * r_out))
+            cols["d_cut"].append(float(r_out - wall_exclusion - ps_ind["x"][k] * r_out))
+            cols["rank_from_centre"].append(i)
+            cols["rank_from_cut"].append(len(fitted) - 1 - i)
+            cols["count"].append(float(count[k]))
+            cols["S"].append(float(ps_ind["S"][k]))
+            cols["dof"].append(float(ps_ind["dof"][k]))
+            cols["v_ind"].append(float(ps_ind["v"][k]))
+            cols["v_model"].append(float(ps_mod["v"][k]))
+    return {k: np.array(v) for k, v in cols.items()}
+
+
+def pooled_ratio(rows: dict, sel: np.ndarray, v: np.ndarray | None = None) -> dict:
+    """Pooled seed variance / stated variance over the rows ``sel``, with dof and sqrt(2/dof)."""
+    v = rows["v_model"] if v is None else v
+    dof = float(np.sum(rows["dof"][sel]))
+    if dof == 0:
+        return {"ratio": math.nan, "dof": 0.0, "sampling_error": math.nan, "rows": 0}
+    return {"ratio": float(np.sum(rows["S"][sel] / v[sel]) / dof), "dof": dof,
+            "sampling_error": math.sqrt(2.0 / dof), "rows": int(np.count_nonzero(sel))}
+
+
+def _design(rows: dict, terms: tuple) -> np.ndarray:
+    return np.column_stack([np.ones(len(rows["S"]))] + [SIZE_TERMS[t](rows) for t in terms])
+
+
+def fit_log_g(rows: dict, sel: np.ndarray, terms: tuple) -> np.ndarray:
+    """Maximum-likelihood coefficients of ``log g = c0 + sum_j c_j term_j`` on the rows ``sel``.
+
+    Each row's seed scatter is a scaled chi-square: ``S ~ g v_ind chi2(dof)``,
+    so ``-log L = sum dof log g + S / (g v_ind)`` up to constants (convex in c).
+    """
+    X = _design(rows, terms)[sel]
+    S, dof, v = rows["S"][sel], rows["dof"][sel], rows["v_ind"][sel]
+
+    def nll(c):
+        lg = X @ c
+        e = S / (v * np.exp(lg))
+        return float(np.sum(dof * lg + e)), X.T @ (dof - e)
+
+    c0 = np.zeros(X.shape[1])
+    c0[0] = math.log(np.sum(S / v) / np.sum(dof))
+    return optimize.minimize(nll, c0, jac=True, method="BFGS").x
+
+
+def nll_per_dof(rows: dict, sel: np.ndarray, v: np.ndarray) -> float:
+    """Scaled-chi-square -log L per dof of the rows ``sel`` under stated variances ``v``."""
+    dof, S = rows["dof"][sel], rows["S"][sel]
+    return float(np.sum(dof * np.log(v[sel]) + S / v[sel]) / np.sum(dof))
+
+
+def seed_pulls(groups: dict, correction=None) -> dict:
+    """Per seed: how far its shell means lie from the other seeds', in its own stated errors.
+
+    For seed ``s`` of a point with ``n`` seeds and shell ``k``, the pull is
+    ``(m_sk - mean_{o != s} m_ok)**2 / (v_sk + sum_{o != s} v_ok / (n - 1)**2)``
+    (shell means shifted to the point's mean abscissa as in :func:`point_sums`,
+    ``v`` each seed's own stated variance), averaged over the fitted shells.  It
+    is 1 on average when every run's stated variance is right, whatever the
+    spread of the variances between seeds.  A seed far above 1 is one packing
+    whose shells deviate together (a heavy tail), not a mis-scaled shell.
+    Returns per point the seeds, their pulls (dimensionless) and the number of
+    fitted shells.
+    """
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+    correction = DEFAULT_CORRECTION if correction is None else correction
+    out = {}
+    for key in sorted(groups):
+        runs = groups[key]
+        n_sh = min(len(r["d_r"]) for r in runs)
+        ps = point_sums(runs, n_sh, "independent", correction)
+        f = ps["dof"] > 0
+        n = len(runs)
+        m = ps["dev"][:, f]  # deviations from the point mean (a common shift cancels below)
+        v = ps["var_each"][:, f]
+        others_mean = (m.sum(0) - m) / (n - 1)
+        others_var = (v.sum(0) - v) / (n - 1) ** 2
+        z2 = (m - others_mean) ** 2 / (v + others_var)
+        out[key] = {"seeds": [int(r["seed"]) for r in runs], "pull": np.mean(z2, 1).tolist(),
+                    "shells": int(np.count_nonzero(f))}
+    return out
+
+
+def size_analysis(groups: dict, wall_exclusion: float) -> dict:
+    """Per-N validation of the current error model, and leave-one-N-out comparison of corrections."""
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+    rows = shell_rows(groups, wall_exclusion)
+    sizes = sorted(set(rows["n_atoms"].tolist()))
+    cases = sorted(set(zip(rows["k_n"].tolist(), rows["phi"].tolist())))
+    regions = {
+        "innermost_fitted": rows["rank_from_centre"] == 0,
+        "second_fitted": rows["rank_from_centre"] == 1,
+        "middle": (rows["rank_from_centre"] >= 2) & (rows["rank_from_cut"] >= 3),
+        "third_from_cut": rows["rank_from_cut"] == 2,
+        "second_from_cut": rows["rank_from_cut"] == 1,
+        "cut_shell": rows["rank_from_cut"] == 0,
+    }
+    out: dict = {"sizes": sizes, "regions": {
+        "innermost_fitted": "the innermost fitted shell", "second_fitted": "the next one",
+        "middle": "every other shell", "third_from_cut": "the third fitted shell from the wall exclusion",
+        "second_from_cut": "the second", "cut_shell": "the partial shell next to the wall exclusion"}}
+    per_n = {}
+    for n in sizes:
+        at = rows["n_atoms"] == n
+        shells = {}
+        for k in sorted(set(rows["shell"][at].tolist())):
+            sel = at & (rows["shell"] == k)
+            shells[f"{k}-{k + 1}"] = {**pooled_ratio(rows, sel),
+                                      "r_mean": float(np.mean(rows["r_mean"][sel])),
+                                      "x": float(np.mean(rows["x"][sel])),
+                                      "d_cut": float(np.mean(rows["d_cut"][sel])),
+                                      "count": float(np.mean(rows["count"][sel]))}
+        by_case = {}
+        for kn, ph in cases:
+            c = at & (rows["k_n"] == kn) & (rows["phi"] == ph)
+            if not np.any(c):
+                continue
+            by_case[case_label(kn, ph)] = {
+                "all": pooled_ratio(rows, c),
+                **{f"inflation_{i:g}": pooled_ratio(rows, c & (rows["inflation"] == i))
+                   for i in sorted(set(rows["inflation"][c].tolist()))},
+                **{name: pooled_ratio(rows, c & r) for name, r in regions.items()},
+                "seeds": int(np.max(rows["seeds"][c])),
+                "pressure_over_k_n": float(np.mean(rows["pressure_over_k_n"][c])),
+            }
+        bands = {}
+        for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
+            b = at & (rows["x"] >= lo) & (rows["x"] < hi)
+            bands[f"{lo:g}-{hi:g}"] = {"all": pooled_ratio(rows, b), **{
+                f"inflation_{i:g}": pooled_ratio(rows, b & (rows["inflation"] == i))
+                for i in sorted(set(rows["inflation"][at].tolist()))}}
+        per_n[str(n)] = {
+            "all": pooled_ratio(rows, at),
+            "by_x_band": bands,
+            "r_out": float(np.mean(rows["r_out"][at])),
+            "independent_particle_all": pooled_ratio(rows, at, rows["v_ind"]),
+            "by_region": {name: pooled_ratio(rows, at & r) for name, r in regions.items()},
+            "by_inflation": {f"{i:g}": pooled_ratio(rows, at & (rows["inflation"] == i))
+                             for i in sorted(set(rows["inflation"][at].tolist()))},
+            "by_case": by_case,
+            "shells": shells,
+        }
+    out["per_n"] = per_n
+    # leave-one-N-out comparison: the current g (nothing fitted), and each candidate fitted
+    # by maximum likelihood on the other sizes, judged on the size left out
+    current = rows["v_model"]
+    models: dict = {"current": {"terms": ["x"], "coefficients": list(DEFAULT_CORRECTION)}}
+    for name, terms in SIZE_MODELS.items():
+        models[name] = {"terms": list(terms),
+                        "coefficients": fit_log_g(rows, np.ones(len(rows["S"]), bool), terms).tolist()}
+    held: dict = {name: {} for name in models}
+    total = {name: 0.0 for name in models}
+    for n in sizes:
+        test = rows["n_atoms"] == n
+        for name in models:
+            if name == "current":
+                v = current
+            else:
+                c = fit_log_g(rows, ~test, SIZE_MODELS[name])
+                v = rows["v_ind"] * np.exp(_design(rows, SIZE_MODELS[name]) @ c)
+            nl = nll_per_dof(rows, test, v)
+            held[name][str(n)] = {"nll_per_dof": nl, **pooled_ratio(rows, test, v),
+                                  "cut_shell": pooled_ratio(rows, test & regions["cut_shell"], v),
+                                  "inner": pooled_ratio(rows, test & regions["innermost_fitted"], v)}
+            total[name] += nl * float(np.sum(rows["dof"][test]))
+    dof_all = float(np.sum(rows["dof"]))
+    out["leave_one_n_out"] = {
+        "models": models,
+        "held_out": held,
+        "total_nll_per_dof": {k: v / dof_all for k, v in total.items()},
+        "total_nll_minus_current": {k: v - total["current"] for k, v in total.items()},
+        "note": "-log L of the scaled chi-square, up to a constant; differences in the total "
+                "(summed over dof, not per dof) are log-likelihood units: 2 x difference is "
+                "comparable with a chi-square of the number of extra terms",
+    }
+    pulls = seed_pulls(groups)
+    out["seed_pulls"] = [{"n_atoms": k[0], "k_n": k[1], "phi": k[2], "inflation": k[3], **v}
+                         for k, v in pulls.items()]
+    out["seed_pull_summary"] = {}
+    for n in sizes:
+        allp = np.concatenate([v["pull"] for k, v in pulls.items() if k[0] == n])
+        out["seed_pull_summary"][str(n)] = {
+            "runs": int(len(allp)), "median": float(np.median(allp)), "mean": float(np.mean(allp)),
+            "max": float(np.max(allp)), "above_2": int(np.count_nonzero(allp > 2)),
+            "above_3": int(np.count_nonzero(allp > 3))}
+    out["rows"] = {k: v.tolist() for k, v in rows.items()}
+    return out
+
+
+def print_size_table(res: dict) -> None:
+    print("\n== seed variance / stated variance of the current error model, per N ==")
+    names = list(res["regions"])
+    print(f"{'N':>6} {'r_out':>6} {'dof':>5} {'all':>6} {'ind':>6} " + " ".join(f"{n[:10]:>10}" for n in names))
+    for n, t in res["per_n"].items():
+        print(f"{n:>6} {t['r_out']:>6.2f} {t['all']['dof']:>5.0f} {t['all']['ratio']:>6.2f} "
+              f"{t['independent_particle_all']['ratio']:>6.2f} "
+              + " ".join(f"{t['by_region'][k]['ratio']:>6.2f}({t['by_region'][k]['dof']:>3.0f})" for k in names))
+        for case, c in t["by_case"].items():
+            infl = " ".join(f"+{k[10:]}%: {v['ratio']:.2f}" for k, v in c.items() if k.startswith("inflation_"))
+            print(f"{'':>6} {case:<22} seeds {c['seeds']} P/k_n {c['pressure_over_k_n']:.2e} "
+                  f"all {c['all']['ratio']:.2f} ({c['all']['dof']:.0f}) {infl} "
+                  f"cut {c['cut_shell']['ratio']:.2f} inner {c['innermost_fitted']['ratio']:.2f}")
+    print("\nby x = r_mean / r_out band: ratio (dof)")
+    for n, t in res["per_n"].items():
+        print(f"{n:>6} " + " ".join(f"{b:>8}: {v['all']['ratio']:.2f} ({v['all']['dof']:.0f})"
+                                    for b, v in t["by_x_band"].items()))
+    print("\nper-seed pull (mean over fitted shells of deviation^2 / own stated variance; 1 = correct)")
+    for n, t in res["seed_pull_summary"].items():
+        print(f"{n:>6} runs {t['runs']:>3} median {t['median']:.2f} mean {t['mean']:.2f} max {t['max']:.2f} "
+              f"> 2: {t['above_2']}  > 3: {t['above_3']}")
+    lo = res["leave_one_n_out"]
+    print("\nleave-one-N-out: held-out -log L per dof (lower is better), and pooled ratio")
+    print(f"{'model':>20} " + " ".join(f"{n:>14}" for n in res["per_n"]) + "   total-current")
+    for name, h in lo["held_out"].items():
+        print(f"{name:>20} " + " ".join(f"{h[n]['nll_per_dof']:>7.3f} {h[n]['ratio']:>5.2f}" for n in res["per_n"])
+              + f"   {lo['total_nll_minus_current'][name]:+.1f}")
+    for name, m in lo["models"].items():
+        print(f"{name:>20} {m['terms']} {np.round(m['coefficients'], 3).tolist()}")
 
 
 def print_table(res: dict, label: str) -> None:
@@ -318,6 +628,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="wall exclusions to compare [lj length]")
     ap.add_argument("--degree", type=int, default=2,
                     help="degree of the polynomial of log g(x) in the tables")
+    ap.add_argument("--by-n", action="store_true",
+                    help="per-N validation of the current error model and leave-one-N-out "
+                         "comparison of corrections (default output seed_scatter_by_n.json)")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="pickle of the rebuilt profiles' features, reused by later calls")
     ap.add_argument("--figure-only", action="store_true",
                     help="redraw the figure from the JSON written by an earlier run")
     args = ap.parse_args(argv)
@@ -326,6 +641,8 @@ def main(argv: list[str] | None = None) -> int:
         figure({f"wall exclusion {k} lj length": v for k, v in saved.items()}, args.out.with_suffix(".png"))
         return 0
     CORRECTION_DEGREE = args.degree
+    if args.by_n:
+        return main_by_n(args)
     results = {}
     payload: dict = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
@@ -341,7 +658,7 @@ def main(argv: list[str] | None = None) -> int:
         "by_wall_exclusion": {},
     }
     for wx in args.wall_exclusion:
-        groups = collect(args.runs, wx)
+        groups = collect(args.runs, wx, args.cache)
         n_shells = min(len(r["d_r"]) for g in groups.values() for r in g)
         res = analyse(groups, n_shells)
         label = f"wall exclusion {wx:g} lj length"
@@ -353,6 +670,36 @@ def main(argv: list[str] | None = None) -> int:
     write_results(args.out, payload)
     figure(results, args.out.with_suffix(".png"))
     print(f"\nwrote {args.out} and {args.out.with_suffix('.png')}")
+    return 0
+
+
+def main_by_n(args: argparse.Namespace) -> int:
+    """``--by-n``: one results file with the per-N tables for every wall exclusion asked."""
+    out = args.out if args.out != HERE / "results" / "seed_scatter.json" else \
+        HERE / "results" / "seed_scatter_by_n.json"
+    payload: dict = {
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "commit": git_commit(),
+        "runs": str(args.runs),
+        "error_model": ERROR_MODEL,
+        "ratio_definition": "sum_p S_pk / v_pk / sum_p (n_p - 1) over the rows selected; S = seed "
+                            "scatter of the shell mean (shifted to the point's mean abscissa with the "
+                            "classical profile), v = mean stated variance of the point's seeds; "
+                            "1 = correct; sampling_error = sqrt(2 / dof), an underestimate where "
+                            "the two inflations of one packing are pooled (they share its disorder)",
+        "units": "r_mean, d_cut, r_out in lj length; ratios, x = r_mean / r_out, counts dimensionless",
+        "by_wall_exclusion": {},
+    }
+    for wx in args.wall_exclusion:
+        groups = collect(args.runs, wx, args.cache)
+        res = size_analysis(groups, wx)
+        res["points"] = [dict(n_atoms=k[0], k_n=k[1], phi=k[2], inflation=k[3], seeds=len(groups[k]))
+                         for k in sorted(groups)]
+        print(f"\n##### wall exclusion {wx:g} lj length")
+        print_size_table(res)
+        payload["by_wall_exclusion"][f"{wx:g}"] = res
+    write_results(out, payload)
+    print(f"\nwrote {out}")
     return 0
 
 
