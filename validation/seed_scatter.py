@@ -74,9 +74,10 @@ def run_features(run_dir: Path, wall_exclusion: float, shell_width: float = 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = sc.cov / np.outer(sd, sd)
     p = record["parameters"]
-    return dict(n_atoms=int(p["n_atoms"]), k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
+    return dict(protocol=str(record.get("protocol", "unknown")), n_atoms=int(p["n_atoms"]), k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
                 inflation=float(record["inflation"]["inflation_percent"]), r_out=r_out,
                 pressure_over_k_n=float(record.get("pack", {}).get("pressure_over_k_n", math.nan)),
+                lammps_version=str(record.get("lammps_version", "")),
                 r_in=float(rd.r_in), d_r=sa.d_r, r_mean=sa.r_mean, r_std=sa.r_std, count=sa.count,
                 var_ind=sc.var_independent, var_spec=np.diag(sc.cov).copy(), corr=corr,
                 method=sc.method, shrinkage=sc.shrinkage)
@@ -621,7 +622,8 @@ def figure(results: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     global CORRECTION_DEGREE
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
+    ap.add_argument("--runs", type=Path, required=True, nargs="+",
+                    help="the sweep's results/runs directory (with --by-n: one or more)")
     ap.add_argument("--config", type=Path, default=HERE / "seed_scatter.yaml")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "seed_scatter.json")
     ap.add_argument("--wall-exclusion", type=float, nargs="+", default=[0.0, 1.4],
@@ -658,7 +660,7 @@ def main(argv: list[str] | None = None) -> int:
         "by_wall_exclusion": {},
     }
     for wx in args.wall_exclusion:
-        groups = collect(args.runs, wx, args.cache)
+        groups = collect(args.runs[0], wx, args.cache)
         n_shells = min(len(r["d_r"]) for g in groups.values() for r in g)
         res = analyse(groups, n_shells)
         label = f"wall exclusion {wx:g} lj length"
@@ -680,7 +682,7 @@ def main_by_n(args: argparse.Namespace) -> int:
     payload: dict = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "commit": git_commit(),
-        "runs": str(args.runs),
+        "runs": [str(r) for r in args.runs],
         "error_model": ERROR_MODEL,
         "ratio_definition": "sum_p S_pk / v_pk / sum_p (n_p - 1) over the rows selected; S = seed "
                             "scatter of the shell mean (shifted to the point's mean abscissa with the "
@@ -691,9 +693,14 @@ def main_by_n(args: argparse.Namespace) -> int:
         "by_wall_exclusion": {},
     }
     for wx in args.wall_exclusion:
-        groups = collect(args.runs, wx, args.cache)
+        groups = {}
+        for runs_dir in args.runs:
+            for key, runs in collect(runs_dir, wx, args.cache).items():
+                groups.setdefault(key, []).extend(runs)
         res = size_analysis(groups, wx)
-        res["points"] = [dict(n_atoms=k[0], k_n=k[1], phi=k[2], inflation=k[3], seeds=len(groups[k]))
+        res["points"] = [dict(n_atoms=k[0], k_n=k[1], phi=k[2], inflation=k[3], seeds=len(groups[k]),
+                              protocols=sorted({r["protocol"] for r in groups[k]}),
+                              lammps_version=sorted({r.get("lammps_version", "") for r in groups[k]}))
                          for k in sorted(groups)]
         print(f"\n##### wall exclusion {wx:g} lj length")
         print_size_table(res)
