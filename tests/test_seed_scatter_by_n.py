@@ -102,3 +102,19 @@ def test_seed_pulls_are_one_for_unequal_seeds_and_flag_an_outlier():
     key, runs = _point(rng, 20000, 1.0, 10.0, 8, current, offset_seed=5)
     p = ss.seed_pulls({key: runs})[key]["pull"]
     assert p[5] > 50.0 and np.median(p) < 10.0
+
+
+def test_per_seed_rows_give_a_mean_pull_of_one_and_find_a_size_law():
+    rng = np.random.default_rng(5)
+    scale = np.array([1.0, 1.0, 30.0, 1.0, 100.0, 1.0, 3.0, 1.0])
+    groups = dict(_point(rng, 20000, 1000.0 + p, 10.0, 8, current, seed_scale=scale) for p in range(40))
+    rows = ss.pull_rows(groups, WALL)
+    assert ss.pooled_ratio(rows, np.ones(len(rows["S"]), bool))["ratio"] == pytest.approx(1.0, abs=0.1)
+    # a pooled ratio over seeds of very unequal variance is dominated by the noisiest seed, but its
+    # expectation is still 1 when every run's variance is right
+    pooled = ss.shell_rows(groups, WALL)
+    assert ss.pooled_ratio(pooled, np.ones(len(pooled["S"]), bool))["ratio"] == pytest.approx(1.0, abs=0.2)
+    rows = ss.pull_rows(_groups(rng, lambda x, n: current(x, n) + 0.4 * math.log(n / 4000)), WALL)
+    lo = ss.leave_one_n_out(rows, [2000, 5000, 10000, 20000])
+    assert lo["total_nll_minus_current"]["x_log_n"] < -20.0
+    assert lo["models"]["x_log_n"]["coefficients"][2] == pytest.approx(0.4, abs=0.1)

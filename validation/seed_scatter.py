@@ -424,8 +424,79 @@ def seed_pulls(groups: dict, correction=None) -> dict:
         others_var = (v.sum(0) - v) / (n - 1) ** 2
         z2 = (m - others_mean) ** 2 / (v + others_var)
         out[key] = {"seeds": [int(r["seed"]) for r in runs], "pull": np.mean(z2, 1).tolist(),
-                    "shells": int(np.count_nonzero(f))}
+                    "shells": int(np.count_nonzero(f)), "x": ps["x"][f].tolist(),
+                    "shell_pull": z2.tolist()}
     return out
+
+
+def pull_rows(groups: dict, wall_exclusion: float) -> dict:
+    """One row per (point, fitted shell, seed) for the per-seed likelihood.
+
+    ``S`` is the squared deviation of the seed's shell mean from the mean of the
+    other seeds, ``v_ind`` its variance for the independent-particle base,
+    ``v_s + sum_o v_o / (n - 1)**2``.  Both ``S`` and ``dof`` carry the weight
+    ``(n - 1) / n``, so that the ``n`` correlated deviations of a point count as
+    the ``n - 1`` degrees of freedom it has (a pseudo-likelihood) and the pooled
+    ratio of these rows is the mean pull.  ``v_model`` is the same with the current correction.  Unlike the
+    pooled ratio, this weighs every run by its own stated variance, which
+    differs by up to 10^3 between seeds of one point.  Other columns as
+    :func:`shell_rows`.
+    """
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+    cols = collections.defaultdict(list)
+    for key in sorted(groups):
+        runs = groups[key]
+        n = len(runs)
+        if n < 2:
+            continue
+        n_sh = min(len(r["d_r"]) for r in runs)
+        ps = point_sums(runs, n_sh, "independent", None)
+        f = np.nonzero(ps["dof"] > 0)[0]
+        r_out = float(np.mean([r["r_out"] for r in runs]))
+        m = ps["dev"][:, f]
+        for name, corr in (("v_ind", None), ("v_model", DEFAULT_CORRECTION)):
+            v = ps["var_each"][:, f] if corr is None else \
+                ps["var_each"][:, f] * variance_factor(ps["x"][f], corr)
+            cols[name].extend((v + (v.sum(0) - v) / (n - 1) ** 2).ravel().tolist())
+        # weighted by (n - 1) / n, like the dof, so that the maximum-likelihood g is the mean pull
+        cols["S"].extend(((n - 1) / n * (m - (m.sum(0) - m) / (n - 1)) ** 2).ravel().tolist())
+        cnt = np.mean([r["count"][:n_sh] for r in runs], 0)
+        for s_i, r in enumerate(runs):
+            for i, k in enumerate(f):
+                cols["n_atoms"].append(key[0])
+                cols["seed"].append(r["seed"])
+                cols["dof"].append((n - 1) / n)
+                cols["x"].append(float(ps["x"][k]))
+                cols["d_cut"].append(float(r_out - wall_exclusion - ps["x"][k] * r_out))
+                cols["rank_from_cut"].append(len(f) - 1 - i)
+                cols["count"].append(float(cnt[k]))
+                cols["pressure_over_k_n"].append(float(r.get("pressure_over_k_n", math.nan)))
+    # the loops above run seed-major within a point, the same order as .ravel() of (seed, shell)
+    return {k: np.array(v) for k, v in cols.items()}
+
+
+def leave_one_n_out(rows: dict, sizes: list) -> dict:
+    """Held-out -log L per dof of the current g and of every candidate in ``SIZE_MODELS``."""
+    from kappamap.shellnoise import DEFAULT_CORRECTION
+    models: dict = {"current": {"terms": ["x"], "coefficients": list(DEFAULT_CORRECTION)}}
+    for name, terms in SIZE_MODELS.items():
+        models[name] = {"terms": list(terms),
+                        "coefficients": fit_log_g(rows, np.ones(len(rows["S"]), bool), terms).tolist()}
+    held: dict = {name: {} for name in models}
+    total = {name: 0.0 for name in models}
+    for n in sizes:
+        test = rows["n_atoms"] == n
+        for name in models:
+            if name == "current":
+                v = rows["v_model"]
+            else:
+                c = fit_log_g(rows, ~test, SIZE_MODELS[name])
+                v = rows["v_ind"] * np.exp(_design(rows, SIZE_MODELS[name]) @ c)
+            nl = nll_per_dof(rows, test, v)
+            held[name][str(n)] = {"nll_per_dof": nl, **pooled_ratio(rows, test, v)}
+            total[name] += nl * float(np.sum(rows["dof"][test]))
+    return {"models": models, "held_out": held,
+            "total_nll_minus_current": {k: v - total["current"] for k, v in total.items()}}
 
 
 def size_analysis(groups: dict, wall_exclusion: float) -> dict:
@@ -487,6 +558,43 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
             "by_case": by_case,
             "shells": shells,
         }
+    # jackknife over the packings of each size (a seed dropped from every point and
+    # inflation of that N): the honest error of a band's ratio, since the two
+    # inflations of one packing and its neighbouring shells are not independent
+    for n in sizes:
+        keys_n = [k for k in groups if k[0] == n]
+        seeds = sorted({r["seed"] for k in keys_n for r in groups[k]})
+        if len(seeds) < 3:
+            continue
+        est: dict = collections.defaultdict(list)
+        for drop in seeds:
+            sub = {k: [r for r in groups[k] if r["seed"] != drop] for k in keys_n}
+            sub = {k: v for k, v in sub.items() if len(v) >= 2}
+            jr = shell_rows(sub, wall_exclusion)
+            one = np.ones(len(jr["S"]), bool)
+            est["all"].append(pooled_ratio(jr, one)["ratio"])
+            for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
+                est[f"band {lo:g}-{hi:g}"].append(pooled_ratio(jr, (jr["x"] >= lo) & (jr["x"] < hi))["ratio"])
+            pos = {"innermost_fitted": jr["rank_from_centre"] == 0, "second_fitted": jr["rank_from_centre"] == 1,
+                   "middle": (jr["rank_from_centre"] >= 2) & (jr["rank_from_cut"] >= 3),
+                   "third_from_cut": jr["rank_from_cut"] == 2, "second_from_cut": jr["rank_from_cut"] == 1,
+                   "cut_shell": jr["rank_from_cut"] == 0}
+            for name, sel in pos.items():
+                est[f"region {name}"].append(pooled_ratio(jr, sel)["ratio"])
+        m = len(seeds)
+
+        def jk(vals):
+            v = np.asarray(vals, dtype=float)
+            v = v[np.isfinite(v)]
+            return float(math.sqrt((len(v) - 1) / len(v) * np.sum((v - v.mean()) ** 2))) if len(v) > 1 else math.nan
+
+        t = per_n[str(n)]
+        t["all"]["jackknife_error"] = jk(est["all"])
+        t["jackknife_packings"] = m
+        for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
+            t["by_x_band"][f"{lo:g}-{hi:g}"]["all"]["jackknife_error"] = jk(est[f"band {lo:g}-{hi:g}"])
+        for name in regions:
+            t["by_region"][name]["jackknife_error"] = jk(est[f"region {name}"])
     out["per_n"] = per_n
     # leave-one-N-out comparison: the current g (nothing fitted), and each candidate fitted
     # by maximum likelihood on the other sizes, judged on the size left out
@@ -520,6 +628,9 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
                 "(summed over dof, not per dof) are log-likelihood units: 2 x difference is "
                 "comparable with a chi-square of the number of extra terms",
     }
+    out["leave_one_n_out_per_seed"] = leave_one_n_out(pull_rows(groups, wall_exclusion), sizes)
+    out["leave_one_n_out_per_seed"]["note"] = ("the same comparison with the per-seed likelihood of "
+                                               "pull_rows: every run weighed by its own stated variance")
     pulls = seed_pulls(groups)
     out["seed_pulls"] = [{"n_atoms": k[0], "k_n": k[1], "phi": k[2], "inflation": k[3], **v}
                          for k, v in pulls.items()]
@@ -530,6 +641,16 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
             "runs": int(len(allp)), "median": float(np.median(allp)), "mean": float(np.mean(allp)),
             "max": float(np.max(allp)), "above_2": int(np.count_nonzero(allp > 2)),
             "above_3": int(np.count_nonzero(allp > 3))}
+        # the same per x band: mean of the per-shell pulls of every seed (1 = correct)
+        bands = {}
+        for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
+            z = [np.asarray(v["shell_pull"])[:, (np.asarray(v["x"]) >= lo) & (np.asarray(v["x"]) < hi)]
+                 for k, v in pulls.items() if k[0] == n]
+            z = np.concatenate([a.ravel() for a in z])
+            bands[f"{lo:g}-{hi:g}"] = {"mean_pull": float(np.mean(z)) if len(z) else math.nan,
+                                      "median_pull": float(np.median(z)) if len(z) else math.nan,
+                                      "values": int(len(z))}
+        out["seed_pull_summary"][str(n)]["by_x_band"] = bands
     out["rows"] = {k: v.tolist() for k, v in rows.items()}
     return out
 
@@ -549,15 +670,28 @@ def print_size_table(res: dict) -> None:
                   f"cut {c['cut_shell']['ratio']:.2f} inner {c['innermost_fitted']['ratio']:.2f}")
     print("\nby x = r_mean / r_out band: ratio (dof)")
     for n, t in res["per_n"].items():
-        print(f"{n:>6} " + " ".join(f"{b:>8}: {v['all']['ratio']:.2f} ({v['all']['dof']:.0f})"
-                                    for b, v in t["by_x_band"].items()))
+        print(f"{n:>6} " + " ".join(f"{b:>8}: {v['all']['ratio']:.2f} ({v['all']['dof']:.0f}) "
+                                    f"+-{v['all'].get('jackknife_error', math.nan):.2f}"
+                                    for b, v in t["by_x_band"].items())
+              + f"   all {t['all']['ratio']:.2f} +-{t['all'].get('jackknife_error', math.nan):.2f} (jackknife)")
+        print(f"{'':>6} regions: " + " ".join(f"{k}: {v['ratio']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
+                                             for k, v in t["by_region"].items()))
     print("\nper-seed pull (mean over fitted shells of deviation^2 / own stated variance; 1 = correct)")
     for n, t in res["seed_pull_summary"].items():
         print(f"{n:>6} runs {t['runs']:>3} median {t['median']:.2f} mean {t['mean']:.2f} max {t['max']:.2f} "
-              f"> 2: {t['above_2']}  > 3: {t['above_3']}")
+              f"> 2: {t['above_2']}  > 3: {t['above_3']}   by x band: "
+              + " ".join(f"{b}: {v['mean_pull']:.2f}" for b, v in t["by_x_band"].items()))
     lo = res["leave_one_n_out"]
     print("\nleave-one-N-out: held-out -log L per dof (lower is better), and pooled ratio")
     print(f"{'model':>20} " + " ".join(f"{n:>14}" for n in res["per_n"]) + "   total-current")
+    for name, h in lo["held_out"].items():
+        print(f"{name:>20} " + " ".join(f"{h[n]['nll_per_dof']:>7.3f} {h[n]['ratio']:>5.2f}" for n in res["per_n"])
+              + f"   {lo['total_nll_minus_current'][name]:+.1f}")
+    for name, m in lo["models"].items():
+        print(f"{name:>20} {m['terms']} {np.round(m['coefficients'], 3).tolist()}")
+    lo = res["leave_one_n_out_per_seed"]
+    print("\nleave-one-N-out, per-seed likelihood (every run weighed by its own variance): "
+          "held-out -log L per dof, mean pull")
     for name, h in lo["held_out"].items():
         print(f"{name:>20} " + " ".join(f"{h[n]['nll_per_dof']:>7.3f} {h[n]['ratio']:>5.2f}" for n in res["per_n"])
               + f"   {lo['total_nll_minus_current'][name]:+.1f}")
