@@ -651,6 +651,30 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
                                       "median_pull": float(np.median(z)) if len(z) else math.nan,
                                       "values": int(len(z))}
         out["seed_pull_summary"][str(n)]["by_x_band"] = bands
+        # jackknife over the packings (a seed dropped from both inflations of every point)
+        keys_n = [k for k in groups if k[0] == n]
+        seeds = sorted({r["seed"] for k in keys_n for r in groups[k]})
+        if len(seeds) >= 3:
+            est = collections.defaultdict(list)
+            for drop in seeds:
+                sub = {k: [r for r in groups[k] if r["seed"] != drop] for k in keys_n}
+                jp = seed_pulls({k: v for k, v in sub.items() if len(v) >= 2})
+                est["mean"].append(float(np.mean(np.concatenate([v["pull"] for v in jp.values()]))))
+                for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
+                    z = np.concatenate([np.asarray(v["shell_pull"])[
+                        :, (np.asarray(v["x"]) >= lo) & (np.asarray(v["x"]) < hi)].ravel() for v in jp.values()])
+                    est[f"{lo:g}-{hi:g}"].append(float(np.mean(z)) if len(z) else math.nan)
+            m = len(seeds)
+
+            def jk(vals):
+                v = np.asarray(vals, dtype=float)
+                v = v[np.isfinite(v)]
+                return float(math.sqrt((len(v) - 1) / len(v) * np.sum((v - v.mean()) ** 2))) \
+                    if len(v) > 1 else math.nan
+
+            out["seed_pull_summary"][str(n)]["mean_jackknife_error"] = jk(est["mean"])
+            for b in bands:
+                bands[b]["jackknife_error"] = jk(est[b])
     out["rows"] = {k: v.tolist() for k, v in rows.items()}
     return out
 
@@ -678,9 +702,11 @@ def print_size_table(res: dict) -> None:
                                              for k, v in t["by_region"].items()))
     print("\nper-seed pull (mean over fitted shells of deviation^2 / own stated variance; 1 = correct)")
     for n, t in res["seed_pull_summary"].items():
-        print(f"{n:>6} runs {t['runs']:>3} median {t['median']:.2f} mean {t['mean']:.2f} max {t['max']:.2f} "
+        print(f"{n:>6} runs {t['runs']:>3} median {t['median']:.2f} mean {t['mean']:.2f} "
+              f"+-{t.get('mean_jackknife_error', math.nan):.2f} max {t['max']:.2f} "
               f"> 2: {t['above_2']}  > 3: {t['above_3']}   by x band: "
-              + " ".join(f"{b}: {v['mean_pull']:.2f}" for b, v in t["by_x_band"].items()))
+              + " ".join(f"{b}: {v['mean_pull']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
+                         for b, v in t["by_x_band"].items()))
     lo = res["leave_one_n_out"]
     print("\nleave-one-N-out: held-out -log L per dof (lower is better), and pooled ratio")
     print(f"{'model':>20} " + " ".join(f"{n:>14}" for n in res["per_n"]) + "   total-current")
