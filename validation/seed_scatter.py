@@ -74,7 +74,9 @@ def run_features(run_dir: Path, wall_exclusion: float, shell_width: float = 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = sc.cov / np.outer(sd, sd)
     p = record["parameters"]
-    return dict(protocol=str(record.get("protocol", "unknown")), n_atoms=int(p["n_atoms"]), k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
+    result = run_dir / "result.json"
+    plastic = json.loads(result.read_text()).get("plasticity", {}) if result.exists() else {}
+    return dict(d2min_mean=float(plastic.get("d2min_mean", math.nan)), protocol=str(record.get("protocol", "unknown")), n_atoms=int(p["n_atoms"]), k_n=float(p["k_n"]), phi=round(float(p["phi"]), 4), seed=int(p["seed"]),
                 inflation=float(record["inflation"]["inflation_percent"]), r_out=r_out,
                 pressure_over_k_n=float(record.get("pack", {}).get("pressure_over_k_n", math.nan)),
                 lammps_version=str(record.get("lammps_version", "")),
@@ -499,6 +501,44 @@ def leave_one_n_out(rows: dict, sizes: list) -> dict:
             "total_nll_minus_current": {k: v - total["current"] for k, v in total.items()}}
 
 
+def plasticity_link(groups: dict) -> dict:
+    """Per N: rank correlation of a run's stated variance with its plastic activity, and pulls by it.
+
+    For every run, ``v_rel`` is the median over the fitted shells of its
+    independent-particle variance over the point's median seed, and
+    ``d2min_rel`` its mean D2min over the point's median seed (both
+    dimensionless).  Returns per N the Spearman correlation of the two and the
+    mean per-seed pull (:func:`seed_pulls`) of the runs below and above the
+    point's median D2min.
+    """
+    from scipy import stats
+    pulls = seed_pulls(groups)
+    out = {}
+    for n in sorted({k[0] for k in groups}):
+        v_rel, d_rel, pull = [], [], []
+        for key in [k for k in sorted(groups) if k[0] == n]:
+            runs = groups[key]
+            n_sh = min(len(r["d_r"]) for r in runs)
+            ps = point_sums(runs, n_sh, "independent", None)
+            f = ps["dof"] > 0
+            v = np.array([r["var_ind"][:n_sh][f] for r in runs])
+            d2 = np.array([r.get("d2min_mean", math.nan) for r in runs])
+            v_rel += np.median(v / np.median(v, 0), 1).tolist()
+            d_rel += (d2 / np.median(d2)).tolist()
+            pull += pulls[key]["pull"]
+        v_rel, d_rel, pull = (np.asarray(a, dtype=float) for a in (v_rel, d_rel, pull))
+        ok = np.isfinite(d_rel)
+        if np.count_nonzero(ok) < 4:
+            continue
+        rho = stats.spearmanr(v_rel[ok], d_rel[ok])
+        out[str(n)] = {"runs": int(np.count_nonzero(ok)), "spearman_v_vs_d2min": float(rho.statistic),
+                       "p_value": float(rho.pvalue),
+                       "mean_pull_d2min_below_median": float(np.mean(pull[ok & (d_rel < 1)])),
+                       "mean_pull_d2min_above_median": float(np.mean(pull[ok & (d_rel > 1)])),
+                       "v_rel_range": [float(np.min(v_rel)), float(np.max(v_rel))]}
+    return out
+
+
 def size_analysis(groups: dict, wall_exclusion: float) -> dict:
     """Per-N validation of the current error model, and leave-one-N-out comparison of corrections."""
     from kappamap.shellnoise import DEFAULT_CORRECTION
@@ -635,6 +675,7 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
     out["seed_pulls"] = [{"n_atoms": k[0], "k_n": k[1], "phi": k[2], "inflation": k[3], **v}
                          for k, v in pulls.items()]
     out["seed_pull_summary"] = {}
+    out["plasticity_link"] = plasticity_link(groups)
     for n in sizes:
         allp = np.concatenate([v["pull"] for k, v in pulls.items() if k[0] == n])
         out["seed_pull_summary"][str(n)] = {
@@ -707,6 +748,11 @@ def print_size_table(res: dict) -> None:
               f"> 2: {t['above_2']}  > 3: {t['above_3']}   by x band: "
               + " ".join(f"{b}: {v['mean_pull']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
                          for b, v in t["by_x_band"].items()))
+    print("\nstated variance against plastic activity (mean D2min), each over the point's median seed")
+    for n, t in res["plasticity_link"].items():
+        print(f"{n:>6} runs {t['runs']:>3} Spearman {t['spearman_v_vs_d2min']:+.2f} (p {t['p_value']:.1g}) "
+              f"v_rel {t['v_rel_range'][0]:.2g}-{t['v_rel_range'][1]:.2g}  mean pull: D2min below median "
+              f"{t['mean_pull_d2min_below_median']:.2f}, above {t['mean_pull_d2min_above_median']:.2f}")
     lo = res["leave_one_n_out"]
     print("\nleave-one-N-out: held-out -log L per dof (lower is better), and pooled ratio")
     print(f"{'model':>20} " + " ".join(f"{n:>14}" for n in res["per_n"]) + "   total-current")
