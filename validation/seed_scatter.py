@@ -26,6 +26,17 @@ Run (writes validation/results/seed_scatter.json and .png, prints the table):
     .venv/bin/python validation/seed_scatter.py --runs RUNS_DIR
 
 ``RUNS_DIR`` is the sweep's ``results/runs`` directory.
+
+Per system size (``--by-n``; writes validation/results/seed_scatter_by_n.json):
+
+    .venv/bin/python validation/seed_scatter.py --by-n --runs RUNS_DIR [RUNS_DIR ...] \
+        --wall-exclusion 1.4 0 --cache FEATURES.pkl
+
+the pooled ratio of the current error model per N, shell, case, inflation,
+x = r_mean / r_out band and shell position (with jackknife errors over the
+packings), the per-seed leave-one-out pulls (every run judged by its own
+stated variance), their link with the runs' plastic activity (D2min), and a
+leave-one-N-out comparison of candidate corrections of g.
 """
 
 from __future__ import annotations
