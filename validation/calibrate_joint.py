@@ -73,6 +73,12 @@ def main(argv: list[str] | None = None) -> int:
         residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
         by_n[int(record["parameters"]["n_atoms"])][point_of(record)].append((rd, residual, amp, r_out, edges))
     for n_atoms, points in sorted(by_n.items()):
+        single = sorted(point_label(k) for k, v in points.items() if len(v) < 2)
+        points = {k: v for k, v in points.items() if len(v) >= 2}  # a joint fit needs two seeds
+        if single:
+            print(f"N={n_atoms}: left out (one seed only): {', '.join(single)}", flush=True)
+        if not points:
+            continue
         print(f"N={n_atoms}: {sum(map(len, points.values()))} runs in {len(points)} points loaded, "
               f"{time.time() - t0:.0f} s", flush=True)
         calibrate_size(args, n_atoms, points, block, rng, t0)
