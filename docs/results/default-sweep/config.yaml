@@ -47,3 +47,6 @@ analysis:
   r_min: null
   r_max: null
   d2min_cutoff: 2.0                     # lj length, neighbours of the non-affine D2min
+
+size_scaling:                           # results/size_scaling.nc, with 3 or more sizes N
+  curves: fixed-phi                     # or fixed-pressure: phi changes with N along a curve
