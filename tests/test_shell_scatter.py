@@ -63,11 +63,11 @@ def test_paule_mandel_with_equal_errors_is_the_excess_sample_variance():
     v = np.full((12, 3), 0.5)
     u = rng.normal(0.0, np.array([0.3, 1.0, 2.0]), size=(12, 3))
     expected = np.maximum(0.0, u.var(axis=0, ddof=1) - 0.5)
-    np.testing.assert_allclose(paule_mandel(u, v), expected, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(paule_mandel(u, v), expected, rtol=1e-5, atol=1e-12)  # bisection: 2e-6
     # too few seeds, and a seed without the shell
     assert np.all(paule_mandel(u[:2], v[:2]) == 0.0)
     u[0, 2] = np.nan
-    assert paule_mandel(u, v)[2] == pytest.approx(max(0.0, float(np.var(u[1:, 2], ddof=1)) - 0.5), rel=1e-7)
+    assert paule_mandel(u, v)[2] == pytest.approx(max(0.0, float(np.var(u[1:, 2], ddof=1)) - 0.5), rel=1e-5)
 
 
 def test_paule_mandel_is_not_dominated_by_the_most_precise_seed():

@@ -62,8 +62,9 @@ __all__ = ["ShellScatter", "shell_scatter", "with_shell_variance", "MIN_SEEDS_SH
 MIN_SEEDS_SHELL_SCATTER = 3
 #: refits of the seeds' amplitudes to their common shape.
 _SHAPE_ITERATIONS = 3
-#: bisection steps of the Paule-Mandel equation (in log tau2 over a bracket of about e^35: 3e-11 relative).
-_PM_STEPS = 40
+#: bisection steps of the Paule-Mandel equation (in log tau2 over a bracket of about e^35: 2e-6 relative,
+#: far below the sampling error of a variance from a few seeds).
+_PM_STEPS = 24
 
 
 @dataclass(frozen=True)
@@ -255,17 +256,26 @@ def with_shell_variance(blocks: Sequence[Block], added: Sequence[NDArray[np.floa
     list of Block
         Blocks with nothing added are returned unchanged.
     """
-    out = []
-    for b, add in zip(blocks, added):
-        add = np.asarray(add, dtype=float)
-        if not np.any(add > 0):
-            out.append(b)
-            continue
+    out = list(blocks)
+    changed = [j for j, add in enumerate(added) if np.any(np.asarray(add) > 0)]
+    if not changed:
+        return out
+    # all new covariances at once, padded with the identity (its Cholesky factor and inverse stay
+    # block-diagonal, so each block's part is its own)
+    n_max = max(len(blocks[j].x) for j in changed)
+    cov = np.tile(np.eye(n_max), (len(changed), 1, 1))
+    for k, j in enumerate(changed):
+        n = len(blocks[j].x)
+        _, lc = blocks[j].whiten.matrices()
+        cov[k, :n, :n] = lc @ lc.T + np.diag(np.asarray(added[j], dtype=float))
+    chol = np.linalg.cholesky(cov)
+    inv = np.linalg.inv(chol)
+    for k, j in enumerate(changed):
+        b, n = blocks[j], len(blocks[j].x)
         old = b.whiten
-        lc = _colour(old, np.eye(len(b.x)))
-        cov = lc @ lc.T + np.diag(add)
-        new = Whitener(sem=np.sqrt(np.diag(cov)), chol=np.linalg.cholesky(cov))
+        new = Whitener(sem=np.sqrt(np.diagonal(cov[k])[:n]), chol=chol[k, :n, :n].copy(),
+                       chol_inv_t=inv[k, :n, :n].T.copy())
         y = new(_colour(old, b.y))
         nuisance = None if b.nuisance is None else new(_colour(old, np.asarray(b.nuisance)).T).T
-        out.append(replace(b, y=y, whiten=new, nuisance=nuisance))
+        out[j] = replace(b, y=y, whiten=new, nuisance=nuisance)
     return out
