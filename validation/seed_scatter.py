@@ -488,8 +488,11 @@ def pull_rows(groups: dict, wall_exclusion: float) -> dict:
     return {k: np.array(v) for k, v in cols.items()}
 
 
-def leave_one_n_out(rows: dict, sizes: list) -> dict:
-    """Held-out -log L per dof of the current g and of every candidate in ``SIZE_MODELS``."""
+def leave_one_n_out(rows: dict, sizes: list, regions: dict | None = None) -> dict:
+    """Held-out -log L per dof of the current g and of every candidate in ``SIZE_MODELS``.
+
+    ``regions`` (name -> shell mask) adds the pooled ratio of those shells of each held-out size.
+    """
     from kappamap.shellnoise import DEFAULT_CORRECTION
     models: dict = {"current": {"terms": ["x"], "coefficients": list(DEFAULT_CORRECTION)}}
     for name, terms in SIZE_MODELS.items():
@@ -506,9 +509,12 @@ def leave_one_n_out(rows: dict, sizes: list) -> dict:
                 c = fit_log_g(rows, ~test, SIZE_MODELS[name])
                 v = rows["v_ind"] * np.exp(_design(rows, SIZE_MODELS[name]) @ c)
             nl = nll_per_dof(rows, test, v)
-            held[name][str(n)] = {"nll_per_dof": nl, **pooled_ratio(rows, test, v)}
+            held[name][str(n)] = {"nll_per_dof": nl, **pooled_ratio(rows, test, v),
+                                  **{k: pooled_ratio(rows, test & sel, v) for k, sel in (regions or {}).items()}}
             total[name] += nl * float(np.sum(rows["dof"][test]))
+    dof_all = float(np.sum(rows["dof"]))
     return {"models": models, "held_out": held,
+            "total_nll_per_dof": {k: v / dof_all for k, v in total.items()},
             "total_nll_minus_current": {k: v - total["current"] for k, v in total.items()}}
 
 
@@ -552,7 +558,6 @@ def plasticity_link(groups: dict) -> dict:
 
 def size_analysis(groups: dict, wall_exclusion: float) -> dict:
     """Per-N validation of the current error model, and leave-one-N-out comparison of corrections."""
-    from kappamap.shellnoise import DEFAULT_CORRECTION
     rows = shell_rows(groups, wall_exclusion)
     sizes = sorted(set(rows["n_atoms"].tolist()))
     cases = sorted(set(zip(rows["k_n"].tolist(), rows["phi"].tolist())))
@@ -649,32 +654,8 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
     out["per_n"] = per_n
     # leave-one-N-out comparison: the current g (nothing fitted), and each candidate fitted
     # by maximum likelihood on the other sizes, judged on the size left out
-    current = rows["v_model"]
-    models: dict = {"current": {"terms": ["x"], "coefficients": list(DEFAULT_CORRECTION)}}
-    for name, terms in SIZE_MODELS.items():
-        models[name] = {"terms": list(terms),
-                        "coefficients": fit_log_g(rows, np.ones(len(rows["S"]), bool), terms).tolist()}
-    held: dict = {name: {} for name in models}
-    total = {name: 0.0 for name in models}
-    for n in sizes:
-        test = rows["n_atoms"] == n
-        for name in models:
-            if name == "current":
-                v = current
-            else:
-                c = fit_log_g(rows, ~test, SIZE_MODELS[name])
-                v = rows["v_ind"] * np.exp(_design(rows, SIZE_MODELS[name]) @ c)
-            nl = nll_per_dof(rows, test, v)
-            held[name][str(n)] = {"nll_per_dof": nl, **pooled_ratio(rows, test, v),
-                                  "cut_shell": pooled_ratio(rows, test & regions["cut_shell"], v),
-                                  "inner": pooled_ratio(rows, test & regions["innermost_fitted"], v)}
-            total[name] += nl * float(np.sum(rows["dof"][test]))
-    dof_all = float(np.sum(rows["dof"]))
     out["leave_one_n_out"] = {
-        "models": models,
-        "held_out": held,
-        "total_nll_per_dof": {k: v / dof_all for k, v in total.items()},
-        "total_nll_minus_current": {k: v - total["current"] for k, v in total.items()},
+        **leave_one_n_out(rows, sizes, {"cut_shell": regions["cut_shell"], "inner": regions["innermost_fitted"]}),
         "note": "-log L of the scaled chi-square, up to a constant; differences in the total "
                 "(summed over dof, not per dof) are log-likelihood units: 2 x difference is "
                 "comparable with a chi-square of the number of extra terms",
