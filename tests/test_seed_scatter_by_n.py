@@ -20,7 +20,8 @@ from kappamap.shellnoise import DEFAULT_CORRECTION, variance_factor  # noqa: E40
 WALL = 1.4
 
 
-def _point(rng, n_atoms, k_n, inflation, n_seeds, log_g, seed_scale=None, offset_seed=None):
+def _point(rng, n_atoms, k_n, inflation, n_seeds, log_g, seed_scale=None, offset_seed=None,
+           amplitude_scatter=0.0):
     """Seeds of one point: shell means = classical profile + noise of variance g(x, N) v_ind."""
     r_out = 9.0 * (n_atoms / 2000.0) ** (1.0 / 3.0)
     n_sh = int(math.ceil(r_out))
@@ -35,7 +36,8 @@ def _point(rng, n_atoms, k_n, inflation, n_seeds, log_g, seed_scale=None, offset
         scale = 1.0 if seed_scale is None else seed_scale[s]
         var_ind = scale * 1e-6 * (1.0 + x) / np.maximum(count, 1.0)
         sd = np.sqrt(np.exp(log_g(x, n_atoms)) * var_ind)
-        d = 1e-3 * (r_out**3 / r_mean**2 - r_mean) / r_out**2 + sd * rng.standard_normal(n_sh)
+        amp = 1e-3 * (1.0 + amplitude_scatter * rng.standard_normal())
+        d = amp * (r_out**3 / r_mean**2 - r_mean) / r_out**2 + sd * rng.standard_normal(n_sh)
         if offset_seed == s:
             d = d + 10.0 * sd
         d = np.where(count > 0, d, np.nan)
@@ -118,3 +120,24 @@ def test_per_seed_rows_give_a_mean_pull_of_one_and_find_a_size_law():
     lo = ss.leave_one_n_out(rows, [2000, 5000, 10000, 20000])
     assert lo["total_nll_minus_current"]["x_log_n"] < -20.0
     assert lo["models"]["x_log_n"]["coefficients"][2] == pytest.approx(0.4, abs=0.1)
+
+
+def test_projected_pulls_ignore_amplitude_scatter_and_keep_a_wrong_variance():
+    """A packing-to-packing scatter of the classical amplitude (which a fit with a free
+    amplitude absorbs) makes the raw pulls large; the projected pulls stay at 1, and still
+    see a variance that is wrong by a factor of 2 in every shell."""
+    rng = np.random.default_rng(6)
+    groups = dict(_point(rng, 20000, 1000.0 + p, 10.0, 8, current, amplitude_scatter=0.3)
+                  for p in range(30))
+    raw = np.concatenate([v["pull"] for v in ss.seed_pulls(groups).values()])
+    proj = np.concatenate([v["pull"] for v in ss.seed_pulls(groups, project_classical=True).values()])
+    assert raw.mean() > 5.0
+    assert proj.mean() == pytest.approx(1.0, abs=0.1)
+    doubled = dict(_point(rng, 20000, 1000.0 + p, 10.0, 8, lambda x, n: current(x, n) + math.log(2.0),
+                          amplitude_scatter=0.3) for p in range(30))
+    proj2 = np.concatenate([v["pull"] for v in ss.seed_pulls(doubled, project_classical=True).values()])
+    assert proj2.mean() == pytest.approx(2.0, rel=0.1)
+    summary = ss.pull_summary(groups, project_classical=True)["20000"]
+    assert summary["mean"] == pytest.approx(proj.mean())
+    assert summary["mean_jackknife_error"] < 0.1
+    assert set(summary["by_case"]) == {ss.case_label(1000.0 + p, 0.65) for p in range(30)}

@@ -69,6 +69,8 @@ FOLDS = {(2000.0, 0.65): 0, (20000.0, 0.70): 0, (200000.0, 0.65): 0,
 CORRECTION_DEGREE = 2
 #: Shells with fewer particles are not fitted (the fit's default min_count).
 MIN_COUNT = 10
+#: Largest leverage of a shell in the projected pulls (its pull is divided by 1 - h).
+MAX_LEVERAGE = 0.9
 
 
 def run_features(run_dir: Path, wall_exclusion: float, shell_width: float = 1.0) -> dict:
@@ -301,6 +303,7 @@ SIZE_TERMS = {
     "x2": lambda t: t["x"] ** 2,
     "x_times_log_n": lambda t: t["x"] * np.log(t["n_atoms"] / 4000.0),
     "x2_times_log_n": lambda t: t["x"] ** 2 * np.log(t["n_atoms"] / 4000.0),
+    "log_n_times_log_p": lambda t: np.log(t["n_atoms"] / 4000.0) * np.log(t["pressure_over_k_n"] / 1e-3),
 }
 #: Candidate models of log g: the terms besides the constant.
 SIZE_MODELS = {
@@ -314,6 +317,7 @@ SIZE_MODELS = {
     "quadratic_x": ("x", "x2"),
     "linear_x_by_log_n": ("x", "log_n", "x_times_log_n"),
     "quadratic_x_by_log_n": ("x", "x2", "log_n", "x_times_log_n", "x2_times_log_n"),
+    "x_log_n_by_log_p": ("x", "log_n", "log_p", "log_n_times_log_p"),
 }
 
 
@@ -409,7 +413,7 @@ def nll_per_dof(rows: dict, sel: np.ndarray, v: np.ndarray) -> float:
     return float(np.sum(dof * np.log(v[sel]) + S / v[sel]) / np.sum(dof))
 
 
-def seed_pulls(groups: dict, correction=None) -> dict:
+def seed_pulls(groups: dict, correction=None, project_classical: bool = False) -> dict:
     """Per seed: how far its shell means lie from the other seeds', in its own stated errors.
 
     For seed ``s`` of a point with ``n`` seeds and shell ``k``, the pull is
@@ -421,6 +425,15 @@ def seed_pulls(groups: dict, correction=None) -> dict:
     whose shells deviate together (a heavy tail), not a mis-scaled shell.
     Returns per point the seeds, their pulls (dimensionless) and the number of
     fitted shells.
+
+    With ``project_classical`` each seed's deviation is first cleared of its
+    component along the classical profile ``r_out**3 / r**2 - r`` (weighted
+    least squares with the pull's weights), and each shell's squared pull is
+    divided by ``1 - h`` with ``h`` its leverage in that projection; shells
+    with ``h > MAX_LEVERAGE`` are left out (NaN).  This is the part of the
+    seed-to-seed scatter that a fit with a free amplitude cannot absorb: a
+    packing whose whole response is stronger or weaker than its neighbours'
+    moves only the amplitude, not kappa or the class.
     """
     from kappamap.shellnoise import DEFAULT_CORRECTION
     correction = DEFAULT_CORRECTION if correction is None else correction
@@ -435,14 +448,24 @@ def seed_pulls(groups: dict, correction=None) -> dict:
         v = ps["var_each"][:, f]
         others_mean = (m.sum(0) - m) / (n - 1)
         others_var = (v.sum(0) - v) / (n - 1) ** 2
-        z2 = (m - others_mean) ** 2 / (v + others_var)
-        out[key] = {"seeds": [int(r["seed"]) for r in runs], "pull": np.mean(z2, 1).tolist(),
+        w = 1.0 / (v + others_var)
+        dev = m - others_mean
+        if project_classical:
+            r_out = float(np.mean([r["r_out"] for r in runs]))
+            b = classical_basis(ps["x"][f] * r_out, r_out)
+            bwb = np.sum(w * b * b, 1, keepdims=True)
+            dev = dev - np.sum(w * b * dev, 1, keepdims=True) / bwb * b
+            h = w * b * b / bwb
+            z2 = np.where(h <= MAX_LEVERAGE, w * dev**2 / np.where(h < 1, 1 - h, 1.0), np.nan)
+        else:
+            z2 = w * dev**2
+        out[key] = {"seeds": [int(r["seed"]) for r in runs], "pull": np.nanmean(z2, 1).tolist(),
                     "shells": int(np.count_nonzero(f)), "x": ps["x"][f].tolist(),
                     "shell_pull": z2.tolist()}
     return out
 
 
-def pull_rows(groups: dict, wall_exclusion: float) -> dict:
+def pull_rows(groups: dict, wall_exclusion: float, project_classical: bool = False) -> dict:
     """One row per (point, fitted shell, seed) for the per-seed likelihood.
 
     ``S`` is the squared deviation of the seed's shell mean from the mean of the
@@ -454,6 +477,11 @@ def pull_rows(groups: dict, wall_exclusion: float) -> dict:
     pooled ratio, this weighs every run by its own stated variance, which
     differs by up to 10^3 between seeds of one point.  Other columns as
     :func:`shell_rows`.
+
+    With ``project_classical`` the deviation is cleared of its classical
+    component first, as in :func:`seed_pulls` (weights from the current model's
+    variances), and ``S`` is divided by ``1 - h``; shells with leverage above
+    ``MAX_LEVERAGE`` are dropped.
     """
     from kappamap.shellnoise import DEFAULT_CORRECTION
     cols = collections.defaultdict(list)
@@ -471,8 +499,20 @@ def pull_rows(groups: dict, wall_exclusion: float) -> dict:
             v = ps["var_each"][:, f] if corr is None else \
                 ps["var_each"][:, f] * variance_factor(ps["x"][f], corr)
             cols[name].extend((v + (v.sum(0) - v) / (n - 1) ** 2).ravel().tolist())
+        dev = m - (m.sum(0) - m) / (n - 1)
+        keep = np.ones(dev.shape, bool)
+        if project_classical:
+            vm = ps["var_each"][:, f] * variance_factor(ps["x"][f], DEFAULT_CORRECTION)
+            w = 1.0 / (vm + (vm.sum(0) - vm) / (n - 1) ** 2)
+            b = classical_basis(ps["x"][f] * r_out, r_out)
+            bwb = np.sum(w * b * b, 1, keepdims=True)
+            dev = dev - np.sum(w * b * dev, 1, keepdims=True) / bwb * b
+            h = w * b * b / bwb
+            keep = h <= MAX_LEVERAGE
+            dev = dev / np.sqrt(np.where(keep, 1 - h, 1.0))
         # weighted by (n - 1) / n, like the dof, so that the maximum-likelihood g is the mean pull
-        cols["S"].extend(((n - 1) / n * (m - (m.sum(0) - m) / (n - 1)) ** 2).ravel().tolist())
+        cols["S"].extend(((n - 1) / n * dev**2).ravel().tolist())
+        cols["keep"].extend(keep.ravel().tolist())
         cnt = np.mean([r["count"][:n_sh] for r in runs], 0)
         for s_i, r in enumerate(runs):
             for i, k in enumerate(f):
@@ -485,7 +525,9 @@ def pull_rows(groups: dict, wall_exclusion: float) -> dict:
                 cols["count"].append(float(cnt[k]))
                 cols["pressure_over_k_n"].append(float(r.get("pressure_over_k_n", math.nan)))
     # the loops above run seed-major within a point, the same order as .ravel() of (seed, shell)
-    return {k: np.array(v) for k, v in cols.items()}
+    out = {k: np.array(v) for k, v in cols.items()}
+    keep = out.pop("keep").astype(bool)
+    return {k: v[keep] for k, v in out.items()}
 
 
 def leave_one_n_out(rows: dict, sizes: list, regions: dict | None = None) -> dict:
@@ -553,6 +595,66 @@ def plasticity_link(groups: dict) -> dict:
                        "mean_pull_d2min_below_median": float(np.mean(pull[ok & (d_rel < 1)])),
                        "mean_pull_d2min_above_median": float(np.mean(pull[ok & (d_rel > 1)])),
                        "v_rel_range": [float(np.min(v_rel)), float(np.max(v_rel))]}
+    return out
+
+
+def pull_summary(groups: dict, project_classical: bool = False) -> dict:
+    """Per N, and per N and case: mean per-seed pull, its x bands, jackknife errors over the packings.
+
+    The jackknife drops one seed number from every point of that N (both
+    inflations of a packing go together).  Returns dimensionless pulls; 1 =
+    correct.
+    """
+    pulls = seed_pulls(groups, project_classical=project_classical)
+    bands_x = list(zip(X_BANDS[:-1], X_BANDS[1:]))
+
+    def summarise(sel_pulls: dict) -> dict:
+        allp = np.concatenate([v["pull"] for v in sel_pulls.values()])
+        res = {"runs": int(len(allp)), "median": float(np.median(allp)), "mean": float(np.mean(allp)),
+               "max": float(np.max(allp)), "above_2": int(np.count_nonzero(allp > 2)),
+               "above_3": int(np.count_nonzero(allp > 3)), "by_x_band": {}}
+        for lo, hi in bands_x:
+            z = np.concatenate([np.asarray(v["shell_pull"])[:, (np.asarray(v["x"]) >= lo)
+                                                              & (np.asarray(v["x"]) < hi)].ravel()
+                                for v in sel_pulls.values()])
+            z = z[np.isfinite(z)]
+            res["by_x_band"][f"{lo:g}-{hi:g}"] = {
+                "mean_pull": float(np.mean(z)) if len(z) else math.nan,
+                "median_pull": float(np.median(z)) if len(z) else math.nan, "values": int(len(z))}
+        return res
+
+    def jk(vals) -> float:
+        v = np.asarray(vals, dtype=float)
+        v = v[np.isfinite(v)]
+        return float(math.sqrt((len(v) - 1) / len(v) * np.sum((v - v.mean()) ** 2))) if len(v) > 1 else math.nan
+
+    out: dict = {}
+    for n in sorted({k[0] for k in pulls}):
+        subsets = {"all": [k for k in pulls if k[0] == n]}
+        for k in subsets["all"]:
+            subsets.setdefault(case_label(k[1], k[2]), []).append(k)
+        res: dict = {}
+        for name, keys in subsets.items():
+            t = summarise({k: pulls[k] for k in keys})
+            seeds = sorted({r["seed"] for k in keys for r in groups[k]})
+            t["seeds"] = len(seeds)
+            if len(seeds) >= 3:
+                est = collections.defaultdict(list)
+                for drop in seeds:
+                    sub = {k: [r for r in groups[k] if r["seed"] != drop] for k in keys}
+                    jp = seed_pulls({k: v for k, v in sub.items() if len(v) >= 2},
+                                    project_classical=project_classical)
+                    if not jp:
+                        continue
+                    js = summarise(jp)
+                    est["mean"].append(js["mean"])
+                    for b, row in js["by_x_band"].items():
+                        est[b].append(row["mean_pull"])
+                t["mean_jackknife_error"] = jk(est["mean"])
+                for b in t["by_x_band"]:
+                    t["by_x_band"][b]["jackknife_error"] = jk(est[b])
+            res[name] = t
+        out[str(n)] = {**res.pop("all"), "by_case": res}
     return out
 
 
@@ -663,51 +765,20 @@ def size_analysis(groups: dict, wall_exclusion: float) -> dict:
     out["leave_one_n_out_per_seed"] = leave_one_n_out(pull_rows(groups, wall_exclusion), sizes)
     out["leave_one_n_out_per_seed"]["note"] = ("the same comparison with the per-seed likelihood of "
                                                "pull_rows: every run weighed by its own stated variance")
+    out["leave_one_n_out_per_seed_projected"] = leave_one_n_out(
+        pull_rows(groups, wall_exclusion, project_classical=True), sizes)
+    out["leave_one_n_out_per_seed_projected"]["note"] = (
+        "the per-seed comparison on the deviations with the classical profile projected out "
+        "(pull_rows with project_classical=True): the part of the scatter a fit with a free amplitude sees")
     pulls = seed_pulls(groups)
     out["seed_pulls"] = [{"n_atoms": k[0], "k_n": k[1], "phi": k[2], "inflation": k[3], **v}
                          for k, v in pulls.items()]
-    out["seed_pull_summary"] = {}
     out["plasticity_link"] = plasticity_link(groups)
-    for n in sizes:
-        allp = np.concatenate([v["pull"] for k, v in pulls.items() if k[0] == n])
-        out["seed_pull_summary"][str(n)] = {
-            "runs": int(len(allp)), "median": float(np.median(allp)), "mean": float(np.mean(allp)),
-            "max": float(np.max(allp)), "above_2": int(np.count_nonzero(allp > 2)),
-            "above_3": int(np.count_nonzero(allp > 3))}
-        # the same per x band: mean of the per-shell pulls of every seed (1 = correct)
-        bands = {}
-        for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
-            z = [np.asarray(v["shell_pull"])[:, (np.asarray(v["x"]) >= lo) & (np.asarray(v["x"]) < hi)]
-                 for k, v in pulls.items() if k[0] == n]
-            z = np.concatenate([a.ravel() for a in z])
-            bands[f"{lo:g}-{hi:g}"] = {"mean_pull": float(np.mean(z)) if len(z) else math.nan,
-                                      "median_pull": float(np.median(z)) if len(z) else math.nan,
-                                      "values": int(len(z))}
-        out["seed_pull_summary"][str(n)]["by_x_band"] = bands
-        # jackknife over the packings (a seed dropped from both inflations of every point)
-        keys_n = [k for k in groups if k[0] == n]
-        seeds = sorted({r["seed"] for k in keys_n for r in groups[k]})
-        if len(seeds) >= 3:
-            est = collections.defaultdict(list)
-            for drop in seeds:
-                sub = {k: [r for r in groups[k] if r["seed"] != drop] for k in keys_n}
-                jp = seed_pulls({k: v for k, v in sub.items() if len(v) >= 2})
-                est["mean"].append(float(np.mean(np.concatenate([v["pull"] for v in jp.values()]))))
-                for lo, hi in zip(X_BANDS[:-1], X_BANDS[1:]):
-                    z = np.concatenate([np.asarray(v["shell_pull"])[
-                        :, (np.asarray(v["x"]) >= lo) & (np.asarray(v["x"]) < hi)].ravel() for v in jp.values()])
-                    est[f"{lo:g}-{hi:g}"].append(float(np.mean(z)) if len(z) else math.nan)
-            m = len(seeds)
-
-            def jk(vals):
-                v = np.asarray(vals, dtype=float)
-                v = v[np.isfinite(v)]
-                return float(math.sqrt((len(v) - 1) / len(v) * np.sum((v - v.mean()) ** 2))) \
-                    if len(v) > 1 else math.nan
-
-            out["seed_pull_summary"][str(n)]["mean_jackknife_error"] = jk(est["mean"])
-            for b in bands:
-                bands[b]["jackknife_error"] = jk(est[b])
+    out["seed_pull_summary"] = pull_summary(groups)
+    out["seed_pull_summary_projected"] = pull_summary(groups, project_classical=True)
+    out["seed_pull_summary_projected_note"] = (
+        "pulls of the part of each seed's deviation that the classical profile cannot absorb "
+        "(seed_pulls with project_classical=True); 1 = correct")
     out["rows"] = {k: v.tolist() for k, v in rows.items()}
     return out
 
@@ -733,13 +804,18 @@ def print_size_table(res: dict) -> None:
               + f"   all {t['all']['ratio']:.2f} +-{t['all'].get('jackknife_error', math.nan):.2f} (jackknife)")
         print(f"{'':>6} regions: " + " ".join(f"{k}: {v['ratio']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
                                              for k, v in t["by_region"].items()))
-    print("\nper-seed pull (mean over fitted shells of deviation^2 / own stated variance; 1 = correct)")
-    for n, t in res["seed_pull_summary"].items():
-        print(f"{n:>6} runs {t['runs']:>3} median {t['median']:.2f} mean {t['mean']:.2f} "
-              f"+-{t.get('mean_jackknife_error', math.nan):.2f} max {t['max']:.2f} "
-              f"> 2: {t['above_2']}  > 3: {t['above_3']}   by x band: "
-              + " ".join(f"{b}: {v['mean_pull']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
-                         for b, v in t["by_x_band"].items()))
+    for key, title in (("seed_pull_summary", "per-seed pull (mean over fitted shells of deviation^2 / "
+                                              "own stated variance; 1 = correct)"),
+                       ("seed_pull_summary_projected", "the same with the classical profile projected out "
+                                                        "of each deviation (what a free amplitude cannot absorb)")):
+        print("\n" + title)
+        for n, t in res[key].items():
+            for label, c in (("all", t), *t["by_case"].items()):
+                print(f"{n if label == 'all' else '':>6} {label:<22} runs {c['runs']:>3} seeds {c['seeds']} "
+                      f"mean {c['mean']:.2f} +-{c.get('mean_jackknife_error', math.nan):.2f} "
+                      f"median {c['median']:.2f} max {c['max']:.2f} > 3: {c['above_3']}  by x band: "
+                      + " ".join(f"{b}: {v['mean_pull']:.2f}+-{v.get('jackknife_error', math.nan):.2f}"
+                                 for b, v in c["by_x_band"].items()))
     print("\nstated variance against plastic activity (mean D2min), each over the point's median seed")
     for n, t in res["plasticity_link"].items():
         print(f"{n:>6} runs {t['runs']:>3} Spearman {t['spearman_v_vs_d2min']:+.2f} (p {t['p_value']:.1g}) "
@@ -753,14 +829,16 @@ def print_size_table(res: dict) -> None:
               + f"   {lo['total_nll_minus_current'][name]:+.1f}")
     for name, m in lo["models"].items():
         print(f"{name:>20} {m['terms']} {np.round(m['coefficients'], 3).tolist()}")
-    lo = res["leave_one_n_out_per_seed"]
-    print("\nleave-one-N-out, per-seed likelihood (every run weighed by its own variance): "
-          "held-out -log L per dof, mean pull")
-    for name, h in lo["held_out"].items():
-        print(f"{name:>20} " + " ".join(f"{h[n]['nll_per_dof']:>7.3f} {h[n]['ratio']:>5.2f}" for n in res["per_n"])
-              + f"   {lo['total_nll_minus_current'][name]:+.1f}")
-    for name, m in lo["models"].items():
-        print(f"{name:>20} {m['terms']} {np.round(m['coefficients'], 3).tolist()}")
+    for key, title in (("leave_one_n_out_per_seed", "per-seed likelihood (every run weighed by its own variance)"),
+                       ("leave_one_n_out_per_seed_projected", "per-seed likelihood, classical profile projected out")):
+        lo = res[key]
+        print(f"\nleave-one-N-out, {title}: held-out -log L per dof, mean pull")
+        for name, h in lo["held_out"].items():
+            print(f"{name:>20} " + " ".join(f"{h[n]['nll_per_dof']:>7.3f} {h[n]['ratio']:>5.2f}"
+                                            for n in res["per_n"])
+                  + f"   {lo['total_nll_minus_current'][name]:+.1f}")
+        for name, m in lo["models"].items():
+            print(f"{name:>20} {m['terms']} {np.round(m['coefficients'], 3).tolist()}")
 
 
 def print_table(res: dict, label: str) -> None:
