@@ -3,9 +3,10 @@
 #   k_n = 2e5,  phi = 0.70,  30 %   quasi-elastic in the paper
 #   k_n = 2000, phi = 0.647, 10 %   kappa = 0.887 in the paper
 #   k_n = 2000, phi = 0.647, 30 %   (the text's variant of the same figure)
-#   k_n = 2000, phi = 0.649, 30 %   kappa = 0.669 in the paper
+#   k_n = 2000, phi = 0.649, 30 %   kappa = 0.669 in the paper (caption; the text says 10 %)
+#   k_n = 2000, phi = 0.649, 10 %   (the text's variant)
 # with three seeds each.  The grid below gives the phi = 0.647 cases; the
-# other two come from config/paper_points.tsv.  Cost estimate:
+# others come from config/paper_points.tsv.  Cost estimate:
 # docs/paper-scale.md.  Run one point, e.g.
 #   snakemake --profile profiles/local $(kappamap runs --configfile config/paper.yaml \
 #       --match k_n~2000/phi~0.6470 --match seed~1/) --configfile config/paper.yaml

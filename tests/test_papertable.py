@@ -18,7 +18,7 @@ R = np.arange(1.5, 23.5, 1.0)  # shell radii, lj length
 R_WALL = 24.3  # lj length
 R_IN_PHYS = 0.65  # inflated radius at +30 %, lj length
 D_IMPOSED = R_IN_PHYS * (1 - 1 / 1.3)  # 0.15 lj length
-STIFF, SOFT_10, SOFT_647, SOFT_649 = PAPER_CASES
+STIFF, SOFT_10, SOFT_647, SOFT_649 = PAPER_CASES[:4]
 
 
 def record(case, seed, d_r, sem):
@@ -47,7 +47,7 @@ def synthetic_records():
     records = [record(STIFF, s, stiff, np.full(R.size, 1e-5)) for s in (1, 2)]
     sem = np.full(R.size, 3e-4)
     records += [record(SOFT_649, s, soft + rng.normal(0, sem), sem) for s in (1, 2, 3)]
-    return records  # no runs of the two phi = 0.647 cases
+    return records  # no runs of the other cases
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +99,8 @@ def test_written_files_agree(table, tmp_path):
     assert row["kappa"] == pytest.approx(table.sel(case=SOFT_649.name, radii="floating")["kappa"].item())
     text = md.read_text()
     assert "arXiv 2209.05311" in text
-    assert text.count("| not run |") == 4  # two missing cases, two modes each
+    missing = len(PAPER_CASES) - 2  # the synthetic records hold only the stiff and phi = 0.649 +30 % cases
+    assert text.count("| not run |") == 2 * missing  # two modes each
 
 
 def test_paper_table_command_from_result_records(tmp_path):

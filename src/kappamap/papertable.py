@@ -77,6 +77,8 @@ PAPER_CASES: tuple[PaperCase, ...] = (
               "Fig. anomalous", "the text's variant of the same figure; the paper's values are those of the caption"),
     PaperCase("soft phi 0.649 +30%", 42876, 2000.0, 0.649, 30.0, "anomalous", 0.669, 0.65, 25.35, 0.0394,
               "Fig. anomalous2", "the caption says 30 %, the text 10 %"),
+    PaperCase("soft phi 0.649 +10%", 42876, 2000.0, 0.649, 10.0, "anomalous", 0.669, 0.65, 25.35, 0.0394,
+              "Fig. anomalous2", "the text's variant of the same figure; the paper's values are those of the caption"),
 )
 
 #: FitResult fields of the table, per case and fit mode: (unit, long_name).
