@@ -273,7 +273,7 @@ def _register_paper_table(sub: argparse._SubParsersAction) -> None:
         "paper-table",
         help="the paper's cases (arXiv 2209.05311) fitted in both fit modes of the radii, beside its values",
         description="Find the runs of the paper's cases (N = 42876: k_n = 2e5 phi = 0.70 +30 %; k_n = 2000 "
-                    "phi = 0.647 +10 % and +30 %; k_n = 2000 phi = 0.649 +30 %) among the inputs, fit all "
+                    "phi = 0.647 and 0.649, +10 % and +30 %) among the inputs, fit all "
                     "seeds of each case jointly with physical and with floating radii, and write "
                     "PREFIX.nc, PREFIX.csv and PREFIX.md: class, kappa with its interval, d0, beside the "
                     "paper's values. Inputs are result.json files or phase maps (their run_dir variable "
