@@ -12,7 +12,7 @@ import xarray as xr
 
 from kappamap.cli import main
 from kappamap.models import classical_from_d0, screened_from_d0
-from kappamap.papertable import PAPER_CASES, RADII, build_paper_table, write_paper_table
+from kappamap.papertable import PAPER_CASES, RADII, build_paper_table, case_slug, write_paper_table
 
 R = np.arange(1.5, 23.5, 1.0)  # shell radii, lj length
 R_WALL = 24.3  # lj length
@@ -113,6 +113,10 @@ def test_paper_table_command_from_result_records(tmp_path):
     assert main(["paper-table", *paths, "--out", str(tmp_path / "table")]) == 0
     assert (tmp_path / "table.md").is_file() and (tmp_path / "table.csv").is_file()
     assert main(["paper-table", *paths, "--out", str(tmp_path / "missing" / "table")]) == 2
+    # figures only for the cases that have runs (the stiff and the phi = 0.649 +30 % case)
+    assert main(["paper-table", *paths, "--out", str(tmp_path / "fig"), "--figures"]) == 0
+    drawn = sorted(p.name for p in tmp_path.glob("fig_*.png"))
+    assert drawn == sorted(f"fig_{case_slug(c)}.png" for c in (STIFF, SOFT_649))
 
 
 def test_runs_of_two_drag_ratios_are_refused():

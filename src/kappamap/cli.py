@@ -289,12 +289,16 @@ def _register_paper_table(sub: argparse._SubParsersAction) -> None:
                         "map's run_dir paths start (default: the current directory)")
     p.add_argument("--n-atoms", type=int, default=None,
                    help="match runs of this N instead of the paper's 42876 (e.g. a smaller study)")
+    p.add_argument("--figures", action="store_true",
+                   help="also draw the joint fit of every case that has runs (physical radii), seed by seed: "
+                        "PREFIX_<case>.png")
     p.set_defaults(func=_cmd_paper_table)
 
 
 def _cmd_paper_table(args: argparse.Namespace) -> int:
     from kappamap.config import load_config
-    from kappamap.papertable import build_paper_table, options_from_config, records_from_inputs, write_paper_table
+    from kappamap.papertable import (PAPER_CASES, build_paper_table, case_figures, case_slug, options_from_config,
+                                     records_from_inputs, write_paper_table)
 
     for path in args.inputs:
         check_input_file(path, "phase map or result record")
@@ -308,9 +312,17 @@ def _cmd_paper_table(args: argparse.Namespace) -> int:
         records = records_from_inputs(args.inputs, workdir=workdir)
     except (ValueError, FileNotFoundError) as exc:
         raise InputError(str(exc)) from None
-    ds = build_paper_table(records, fit_options=options_from_config(config), n_atoms=args.n_atoms)
+    options = options_from_config(config)
+    ds = build_paper_table(records, fit_options=options, n_atoms=args.n_atoms)
     for path in write_paper_table(ds, args.out):
         print(path)
+    if args.figures:
+        for case in PAPER_CASES:
+            fig = case_figures(records, [case], fit_options=options, n_atoms=args.n_atoms).get(case.name)
+            if fig is not None:
+                path = Path(f"{args.out}_{case_slug(case)}.png")
+                fig.savefig(path, dpi=110)
+                print(path)
     return 0
 
 

@@ -39,7 +39,7 @@ from .phasemap import fit_point, read_records, write_netcdf
 
 __all__ = ["PaperCase", "PAPER_CASES", "PAPER", "RADII", "case_members", "build_paper_table",
            "paper_table_frame", "paper_table_markdown", "write_paper_table", "records_from_inputs",
-           "options_from_config"]
+           "options_from_config", "case_figures", "case_slug"]
 
 PAPER = "Charan, Moshe & Procaccia, arXiv 2209.05311"
 #: the fit modes of the table's second dimension.
@@ -246,6 +246,38 @@ def paper_table_markdown(ds: xr.Dataset) -> str:
     notes = [f"- {case}: {ds.sel(case=case)['paper_note'].item()}" for case in ds["case"].values
              if ds.sel(case=case)["paper_note"].item()]
     return "\n".join(lines + ["", "Notes on the paper's values:", *notes]) + "\n"
+
+
+def case_slug(case: PaperCase) -> str:
+    """A file-name part for a case, e.g. ``soft-phi0.649-30pct``."""
+    kind = case.name.split()[0]
+    return f"{kind}-phi{case.phi:.3f}-{case.inflation:g}pct".replace("0.700", "0.70")
+
+
+def case_figures(records: Sequence[Mapping[str, Any]], cases: Sequence[PaperCase] = PAPER_CASES,
+                 fit_options: Mapping[str, Any] | None = None, n_atoms: int | None = None) -> dict[str, Any]:
+    """The joint fit of every case that has runs, drawn seed by seed (physical radii).
+
+    Each figure is :func:`kappamap.plots.plot_ensemble`: every seed's profile with
+    the classical fit and the screened fit with the joint kappa, their
+    residuals, r^2 d_r and d_r / d_classical.  Returns ``{case name: Figure}``
+    for the cases with at least one run.
+    """
+    from .plots import plot_ensemble
+
+    options = {k: v for k, v in (fit_options or {}).items() if k != "radii"}
+    out: dict[str, Any] = {}
+    for case in cases:
+        members = sorted(case_members(records, case, n_atoms), key=lambda m: int(m["parameters"]["seed"]))
+        if not members:
+            continue
+        fit = fit_point(list(members), {**options, "radii": "physical"})
+        seeds = [int(m["parameters"]["seed"]) for m in members]
+        out[case.name] = plot_ensemble([m["profile"] for m in members], fit, seeds=seeds,
+                                       title=f"{case.name}, N = {members[0]['parameters']['n_atoms']}: "
+                                             f"joint fit of seeds {', '.join(map(str, seeds))} "
+                                             f"({fit['response']}, delta_bic = {fit['delta_bic']:.3g})")
+    return out
 
 
 def write_paper_table(ds: xr.Dataset, prefix: str | Path) -> list[Path]:
