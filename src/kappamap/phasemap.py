@@ -7,10 +7,12 @@ is built from those values alone, never from file names.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import gc
 import json
-from collections.abc import Iterable, Iterator, Mapping
+import multiprocessing
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -478,6 +480,82 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
     return fit
 
 
+CHUNKS_PER_WORKER = 8
+"""Chunks of points each worker of :func:`fit_points` gets on average: few enough that handing
+them over costs little, enough that a worker left with the last, slow chunk (a point called
+anomalous refits every seed left out) does not keep the others waiting long."""
+
+
+def _fit_record(member: Mapping[str, Any]) -> dict[str, Any]:
+    """The parts of a result record that :func:`fit_point` reads, to hand a point to a worker process."""
+    slim: dict[str, Any] = {"profile": member["profile"]}
+    if "run_dir" in member:
+        slim["run_dir"] = member["run_dir"]
+    for section, key in (("parameters", "seed"), ("inflation", "inflation_percent")):
+        value = member.get(section)
+        if isinstance(value, Mapping) and key in value:
+            slim[section] = {key: value[key]}
+    return slim
+
+
+def _fit_chunk(points: list[list[dict[str, Any]]], fit_options: Mapping[str, Any] | None,
+               shared_amplitude: bool) -> list[dict[str, Any]]:
+    """:func:`fit_point` of every point of a chunk, in order (the work of one worker task)."""
+    return [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+
+
+def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[str, Any] | None = None,
+               shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE, workers: int = 1) -> list[dict[str, Any]]:
+    """:func:`fit_point` of every point, in order, in ``workers`` processes.
+
+    The joint fits of different points are independent; with ``workers > 1`` they run in
+    a pool of forked processes (Linux), in chunks of consecutive points, each point handed
+    over as the parts of its records a fit reads.  The results are those of the serial loop,
+    in the same order, bit for bit (the same code on the same numbers).  An exception in a
+    worker cancels the chunks not yet started and is raised here, with its type and message
+    (the worker's traceback is its ``__cause__``); a worker that dies raises
+    ``concurrent.futures.process.BrokenProcessPool``.
+
+    Parameters
+    ----------
+    points : sequence of list of mapping
+        The fitted seeds' result records of each point (each list as for :func:`fit_point`).
+    fit_options : mapping, optional
+        Options of :func:`kappamap.fit.fit_joint`.
+    shared_amplitude : bool
+        Amplitude model of the joint fit.
+    workers : int
+        Processes to fit in; 1 fits in this process.
+
+    Returns
+    -------
+    list of dict
+        One :func:`fit_point` result per point, in the order of ``points``.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    if workers == 1 or len(points) < 2:
+        return [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+    workers = min(workers, len(points))
+    size = max(1, -(-len(points) // (workers * CHUNKS_PER_WORKER)))
+    chunks = [[[_fit_record(m) for m in members] for members in points[i:i + size]]
+              for i in range(0, len(points), size)]
+    options = dict(fit_options or {})
+    # fork, not spawn or forkserver: those re-run the main module in every worker, and a
+    # Snakemake script (scripts/phase_map.py) is a main module without a __main__ guard
+    context = multiprocessing.get_context("fork")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(_fit_chunk, chunk, options, shared_amplitude) for chunk in chunks]
+        fits: list[dict[str, Any]] = []
+        try:
+            for future in futures:
+                fits.extend(future.result())
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return fits
+
+
 def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) -> dict[str, Any]:
     """Seed-averaged profile for the figures (not fitted); NaN when the shell grids differ."""
     try:
@@ -491,7 +569,8 @@ def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) 
 
 
 def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
-                  min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> xr.Dataset:
+                  min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE,
+                  workers: int = 1) -> xr.Dataset:
     """Every parameter point: the joint fit of all its seeds, the class fractions, a display profile.
 
     Only the seeds without an :func:`exclusion_reason` (converged, jammed) are fitted and
@@ -508,6 +587,9 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         scatter (see :func:`ensemble_profile`); the fit does not use them.
     shared_amplitude : bool
         Amplitude model of the joint fit.
+    workers : int
+        Processes the joint fits of the points run in (:func:`fit_points`); the
+        summary is the same for any number.
 
     Returns
     -------
@@ -526,15 +608,16 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     for record in records:
         c = _coordinates(record)
         groups.setdefault(tuple(c[k] for k in ENSEMBLE_DIMS), []).append(record)
+    points = sorted(groups.items())
+    # runs that did not converge or are not jammed stay in the phase map, flagged, and
+    # are never fitted; state means and the display profile use the fitted seeds too
+    fitted = [[m for m in all_members if not exclusion_reason(m)] for _, all_members in points]
+    fits = fit_points(fitted, fit_options, shared_amplitude=shared_amplitude, workers=workers)
     rows, shell_rows = [], []
-    for key, all_members in sorted(groups.items()):
-        # runs that did not converge or are not jammed stay in the phase map, flagged, and
-        # are never fitted; state means and the display profile use the fitted seeds too
+    for (key, all_members), members, fit in zip(points, fitted, fits):
         excluded = [(m, exclusion_reason(m)) for m in all_members if exclusion_reason(m)]
-        members = [m for m in all_members if not exclusion_reason(m)]
         shown = members or all_members
         ens = _display_profile([m["profile"] for m in shown], min_seeds_scatter)
-        fit = fit_point(members, fit_options, shared_amplitude=shared_amplitude)
         responses = [record_response(m) for m in members]
         left_out = (f"{len(excluded)} of {len(all_members)} seeds left out: "
                     + ", ".join(f"seed {_get(m, ('parameters', 'seed'))} ({why})" for m, why in excluded)

@@ -14,7 +14,9 @@ rule phase_map:
         "results/logs/phase_map.log",
     conda:
         "../../envs/kappamap.yaml"
-    threads: 1
+    # the joint fits of the points run in this many processes (kappamap.phasemap.fit_points);
+    # Snakemake gives at most --cores, and under SLURM it is the job's cpus_per_task
+    threads: 2
     resources:
         mem_mb=2000,
         runtime=30,
