@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import gc
+import itertools
 import json
 import multiprocessing
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -486,22 +487,18 @@ them over costs little, enough that a worker left with the last, slow chunk (a p
 anomalous refits every seed left out) does not keep the others waiting long."""
 
 
-def _fit_record(member: Mapping[str, Any]) -> dict[str, Any]:
-    """The parts of a result record that :func:`fit_point` reads, to hand a point to a worker process."""
-    slim: dict[str, Any] = {"profile": member["profile"]}
-    if "run_dir" in member:
-        slim["run_dir"] = member["run_dir"]
-    for section, key in (("parameters", "seed"), ("inflation", "inflation_percent")):
-        value = member.get(section)
-        if isinstance(value, Mapping) and key in value:
-            slim[section] = {key: value[key]}
-    return slim
+_FORKED_POINTS: dict[int, Sequence[list[Mapping[str, Any]]]] = {}
+"""The points of each running :func:`fit_points` call, by call number: its forked workers
+inherit them, so that a task is an index range instead of the records themselves
+(pickling and unpickling the records of 10^4 runs cost more than 1 s)."""
+_CALLS = itertools.count()
 
 
-def _fit_chunk(points: list[list[dict[str, Any]]], fit_options: Mapping[str, Any] | None,
+def _fit_range(call: int, start: int, stop: int, fit_options: Mapping[str, Any] | None,
                shared_amplitude: bool) -> list[dict[str, Any]]:
-    """:func:`fit_point` of every point of a chunk, in order (the work of one worker task)."""
-    return [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+    """:func:`fit_point` of the points ``start`` to ``stop`` of a call, in order (one worker task)."""
+    points = _FORKED_POINTS[call]
+    return [fit_point(points[i], fit_options, shared_amplitude=shared_amplitude) for i in range(start, stop)]
 
 
 def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[str, Any] | None = None,
@@ -509,11 +506,12 @@ def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[s
     """:func:`fit_point` of every point, in order, in ``workers`` processes.
 
     The joint fits of different points are independent; with ``workers > 1`` they run in
-    a pool of forked processes (Linux), in chunks of consecutive points, each point handed
-    over as the parts of its records a fit reads.  The results are those of the serial loop,
-    in the same order, bit for bit (the same code on the same numbers).  An exception in a
-    worker cancels the chunks not yet started and is raised here, with its type and message
-    (the worker's traceback is its ``__cause__``); a worker that dies raises
+    a pool of processes forked from this one (Linux), in chunks of consecutive points.  The
+    workers inherit the records, so a task is only an index range, and a result comes back
+    pickled.  The results are those of the serial loop, in the same order, bit for bit (the
+    same code on the same numbers).  An exception in a worker cancels the chunks not yet
+    started and is raised here, with its type and message (the worker's traceback is its
+    ``__cause__``); a worker that dies raises
     ``concurrent.futures.process.BrokenProcessPool``.
 
     Parameters
@@ -538,21 +536,26 @@ def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[s
         return [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
     workers = min(workers, len(points))
     size = max(1, -(-len(points) // (workers * CHUNKS_PER_WORKER)))
-    chunks = [[[_fit_record(m) for m in members] for members in points[i:i + size]]
-              for i in range(0, len(points), size)]
     options = dict(fit_options or {})
-    # fork, not spawn or forkserver: those re-run the main module in every worker, and a
-    # Snakemake script (scripts/phase_map.py) is a main module without a __main__ guard
-    context = multiprocessing.get_context("fork")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(_fit_chunk, chunk, options, shared_amplitude) for chunk in chunks]
-        fits: list[dict[str, Any]] = []
-        try:
-            for future in futures:
-                fits.extend(future.result())
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    call = next(_CALLS)
+    _FORKED_POINTS[call] = points  # before the pool forks its workers
+    try:
+        # fork, not spawn or forkserver: the workers inherit the points, and those methods
+        # would re-run the main module in every worker, which a Snakemake script
+        # (scripts/phase_map.py) is, without a __main__ guard
+        context = multiprocessing.get_context("fork")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(_fit_range, call, i, min(i + size, len(points)), options, shared_amplitude)
+                       for i in range(0, len(points), size)]
+            fits: list[dict[str, Any]] = []
+            try:
+                for future in futures:
+                    fits.extend(future.result())
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    finally:
+        del _FORKED_POINTS[call]
     return fits
 
 
