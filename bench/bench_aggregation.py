@@ -58,10 +58,11 @@ t_read = time.perf_counter()
 ds = pm.build_phase_map(records)
 pm.write_netcdf(ds, out_dir / "phase_map.nc")
 t1 = time.perf_counter()
-# per-stage breakdown of the summary: the joint fits (all points, in the workers when there are
-# any: hand-over and waiting included) and the crossovers are timed where they are called
+# per-stage breakdown of the summary, timed where build_summary calls them: the joint fits (with
+# workers, the wait for them after this process's own share: crossovers and display profiles),
+# and the crossovers
 stage = {"joint_fits_s": 0.0, "crossover_s": 0.0}
-fit_points, build_crossover = pm.fit_points, pm.build_crossover
+fitting_points, build_crossover = pm.fitting_points, pm.build_crossover
 def timed(name, fn):
     def wrapper(*a, **k):
         t = time.perf_counter()
@@ -70,7 +71,11 @@ def timed(name, fn):
         finally:
             stage[name] += time.perf_counter() - t
     return wrapper
-pm.fit_points = timed("joint_fits_s", fit_points)
+@contextlib.contextmanager
+def timed_fitting(*a, **k):
+    with fitting_points(*a, **k) as results:
+        yield timed("joint_fits_s", results)
+pm.fitting_points = timed_fitting
 pm.build_crossover = timed("crossover_s", build_crossover)
 summary = pm.build_summary(records, workers=workers)
 pm.write_netcdf(summary, out_dir / "summary.nc")

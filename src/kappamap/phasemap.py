@@ -13,7 +13,7 @@ import gc
 import itertools
 import json
 import multiprocessing
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -530,10 +530,26 @@ def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[s
     list of dict
         One :func:`fit_point` result per point, in the order of ``points``.
     """
+    with fitting_points(points, fit_options, shared_amplitude=shared_amplitude, workers=workers) as results:
+        return results()
+
+
+@contextlib.contextmanager
+def fitting_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[str, Any] | None = None,
+                   shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE,
+                   workers: int = 1) -> Iterator[Callable[[], list[dict[str, Any]]]]:
+    """:func:`fit_points` started in the workers while the block runs; call the yielded function for the fits.
+
+    With ``workers > 1`` this process is free inside the block (for work that does not
+    need the fits); the function waits for the workers and returns what
+    :func:`fit_points` returns.  With one worker the function fits the points itself.
+    Leaving the block early (an exception) cancels the chunks not yet started.
+    """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
     if workers == 1 or len(points) < 2:
-        return [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+        yield lambda: [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+        return
     workers = min(workers, len(points))
     size = max(1, -(-len(points) // (workers * CHUNKS_PER_WORKER)))
     options = dict(fit_options or {})
@@ -547,16 +563,17 @@ def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[s
         with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [pool.submit(_fit_range, call, i, min(i + size, len(points)), options, shared_amplitude)
                        for i in range(0, len(points), size)]
-            fits: list[dict[str, Any]] = []
+
+            def results() -> list[dict[str, Any]]:
+                return [fit for future in futures for fit in future.result()]
+
             try:
-                for future in futures:
-                    fits.extend(future.result())
+                yield results
             except BaseException:
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
     finally:
         del _FORKED_POINTS[call]
-    return fits
 
 
 def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) -> dict[str, Any]:
@@ -615,12 +632,15 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     # runs that did not converge or are not jammed stay in the phase map, flagged, and
     # are never fitted; state means and the display profile use the fitted seeds too
     fitted = [[m for m in all_members if not exclusion_reason(m)] for _, all_members in points]
-    fits = fit_points(fitted, fit_options, shared_amplitude=shared_amplitude, workers=workers)
+    with fitting_points(fitted, fit_options, shared_amplitude=shared_amplitude, workers=workers) as fits_done:
+        # what needs no joint fit is done while the workers fit (with one worker, before the fits)
+        crossover = build_crossover(records)
+        shown_of = [members or all_members for (_, all_members), members in zip(points, fitted)]
+        displays = [_display_profile([m["profile"] for m in shown], min_seeds_scatter) for shown in shown_of]
+        fits = fits_done()
     rows, shell_rows = [], []
-    for (key, all_members), members, fit in zip(points, fitted, fits):
+    for (key, all_members), members, shown, ens, fit in zip(points, fitted, shown_of, displays, fits):
         excluded = [(m, exclusion_reason(m)) for m in all_members if exclusion_reason(m)]
-        shown = members or all_members
-        ens = _display_profile([m["profile"] for m in shown], min_seeds_scatter)
         responses = [record_response(m) for m in members]
         left_out = (f"{len(excluded)} of {len(all_members)} seeds left out: "
                     + ", ".join(f"seed {_get(m, ('parameters', 'seed'))} ({why})" for m, why in excluded)
@@ -695,7 +715,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
-    ds = xr.merge([ds, build_crossover(records)], join="outer", compat="no_conflicts")
+    ds = xr.merge([ds, crossover], join="outer", compat="no_conflicts")
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
