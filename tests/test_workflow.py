@@ -132,6 +132,8 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         assert summary.p_star.dims == ("n_atoms", "k_n", "drag_ratio", "inflation")
         assert np.isnan(summary.p_star.values).all()
         assert all("pressure point" in str(r) or "no crossover" in str(r) for r in summary.p_star_reason.values.ravel())
+    # the rule's threads (2 with --cores 2) are the processes of the joint fits of its 4 points
+    assert "joint fits in 2 processes" in (tiny_sweep / "results" / "logs" / "phase_map.log").read_text()
     page = (tiny_sweep / "results" / "report.html").read_text()
     assert len(page) > 10_000
     # the gallery links every run's figure by a path that resolves from the page, labelled with units
