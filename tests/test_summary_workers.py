@@ -8,8 +8,10 @@ point's fit fails.
 
 from __future__ import annotations
 
+import concurrent.futures.process
 import copy
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -88,6 +90,19 @@ def test_a_failing_fit_fails_the_same_way_in_a_worker():
         build_summary(records, workers=2)
     assert type(parallel.value) is type(serial.value)
     assert str(parallel.value) == str(serial.value)
+
+
+def test_a_worker_that_dies_fails_the_call(monkeypatch):
+    """A worker killed in the middle of a fit (here: it exits) raises at once instead of hanging."""
+    import kappamap.phasemap as phasemap
+
+    def die(*args, **kwargs):
+        os._exit(3)
+
+    monkeypatch.setattr(phasemap, "fit_point", die)  # the forked workers inherit the patch
+    members = [[{"profile": p, "parameters": {"seed": s}} for s, p in enumerate(_real_points()[0][:3])]] * 4
+    with pytest.raises(concurrent.futures.process.BrokenProcessPool):
+        fit_points(members, workers=2)
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
