@@ -15,7 +15,7 @@ Each try runs once serially (``workers=1``) and once with the joint fits in
 ``--workers`` processes (``kappamap.phasemap.fit_points``, forked from the
 aggregating process); the two summaries are checked identical.  Memory of the
 parallel runs, measured two ways: ``peak_rss_sum_mib`` is the parent's peak RSS
-plus every worker's peak RSS (VmHWM, sampled every 20 ms until the worker
+plus every worker's peak RSS (VmHWM, sampled every 50 ms until the worker
 ends), which counts the pages a forked worker still shares with the parent once
 per process (an upper bound); ``peak_pss_mib`` is the largest sampled sum of
 the proportional set sizes (``/proc/PID/smaps_rollup`` Pss: shared pages split
@@ -113,7 +113,7 @@ def _children(pid: int) -> set[int]:
     return kids
 
 
-def run_sampled(cmd: list[str], env: dict[str, str], period: float = 0.02) -> dict:
+def run_sampled(cmd: list[str], env: dict[str, str], period: float = 0.05) -> dict:
     """Run the aggregation; sample, from outside, its worker processes' memory every ``period`` s.
 
     Returns the aggregation's figures and the worker memory: each worker's peak RSS
