@@ -229,11 +229,14 @@ def main(argv: list[str] | None = None) -> int:
         "aggregate_parallel_tries_peak_pss_mib": [r["peak_pss_mib"] for r in results[args.workers]],
         "aggregate_parallel_tries_load_average_after": loads[args.workers],
         "aggregate_parallel_speedup": serial["total_s"] / parallel["total_s"],
+        "aggregate_every_try": {"serial": results[1], "parallel": results[args.workers]},
         "aggregate_parallel_summary_identical": identical,
         "aggregate_parallel_memory_note": "peak_rss_sum_mib: parent peak RSS + each worker's sampled peak RSS "
                                           "(shared copy-on-write pages counted in every process; upper bound); "
                                           "peak_pss_mib: largest sampled sum of Pss of parent and workers"}
     for key, value in figures.items():
+        if key == "aggregate_every_try":
+            continue
         print(f"{key:44s} {value:.4g}" if isinstance(value, float) else f"{key:44s} {value}")
     previous = json.loads(args.output.read_text()) if args.output.exists() else {}
     args.output.parent.mkdir(parents=True, exist_ok=True)
