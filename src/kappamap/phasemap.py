@@ -481,7 +481,7 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
     return fit
 
 
-CHUNKS_PER_WORKER = 32
+CHUNKS_PER_WORKER = 8
 """Chunks of points each worker of :func:`fit_points` gets on average: few enough that handing
 them over costs little, enough that a worker left with the last, slow chunk (a point called
 anomalous refits every seed left out) does not keep the others waiting long."""
