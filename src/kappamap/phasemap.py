@@ -7,10 +7,13 @@ is built from those values alone, never from file names.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import gc
+import itertools
 import json
-from collections.abc import Iterable, Iterator, Mapping
+import multiprocessing
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -478,6 +481,101 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
     return fit
 
 
+CHUNKS_PER_WORKER = 8
+"""Chunks of points each worker of :func:`fit_points` gets on average: few enough that handing
+them over costs little, enough that a worker left with the last, slow chunk (a point called
+anomalous refits every seed left out) does not keep the others waiting long."""
+
+
+_FORKED_POINTS: dict[int, Sequence[list[Mapping[str, Any]]]] = {}
+"""The points of each running :func:`fit_points` call, by call number: its forked workers
+inherit them, so that a task is an index range instead of the records themselves
+(pickling and unpickling the records of 10^4 runs cost more than 1 s)."""
+_CALLS = itertools.count()
+
+
+def _fit_range(call: int, start: int, stop: int, fit_options: Mapping[str, Any] | None,
+               shared_amplitude: bool) -> list[dict[str, Any]]:
+    """:func:`fit_point` of the points ``start`` to ``stop`` of a call, in order (one worker task)."""
+    points = _FORKED_POINTS[call]
+    return [fit_point(points[i], fit_options, shared_amplitude=shared_amplitude) for i in range(start, stop)]
+
+
+def fit_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[str, Any] | None = None,
+               shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE, workers: int = 1) -> list[dict[str, Any]]:
+    """:func:`fit_point` of every point, in order, in ``workers`` processes.
+
+    The joint fits of different points are independent; with ``workers > 1`` they run in
+    a pool of processes forked from this one (Linux), in chunks of consecutive points.  The
+    workers inherit the records, so a task is only an index range, and a result comes back
+    pickled.  The results are those of the serial loop, in the same order, bit for bit (the
+    same code on the same numbers).  An exception in a worker cancels the chunks not yet
+    started and is raised here, with its type and message (the worker's traceback is its
+    ``__cause__``); a worker that dies raises
+    ``concurrent.futures.process.BrokenProcessPool``.
+
+    Parameters
+    ----------
+    points : sequence of list of mapping
+        The fitted seeds' result records of each point (each list as for :func:`fit_point`).
+    fit_options : mapping, optional
+        Options of :func:`kappamap.fit.fit_joint`.
+    shared_amplitude : bool
+        Amplitude model of the joint fit.
+    workers : int
+        Processes to fit in; 1 fits in this process.
+
+    Returns
+    -------
+    list of dict
+        One :func:`fit_point` result per point, in the order of ``points``.
+    """
+    with fitting_points(points, fit_options, shared_amplitude=shared_amplitude, workers=workers) as results:
+        return results()
+
+
+@contextlib.contextmanager
+def fitting_points(points: Sequence[list[Mapping[str, Any]]], fit_options: Mapping[str, Any] | None = None,
+                   shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE,
+                   workers: int = 1) -> Iterator[Callable[[], list[dict[str, Any]]]]:
+    """:func:`fit_points` started in the workers while the block runs; call the yielded function for the fits.
+
+    With ``workers > 1`` this process is free inside the block (for work that does not
+    need the fits); the function waits for the workers and returns what
+    :func:`fit_points` returns.  With one worker the function fits the points itself.
+    Leaving the block early (an exception) cancels the chunks not yet started.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    if workers == 1 or len(points) < 2:
+        yield lambda: [fit_point(members, fit_options, shared_amplitude=shared_amplitude) for members in points]
+        return
+    workers = min(workers, len(points))
+    size = max(1, -(-len(points) // (workers * CHUNKS_PER_WORKER)))
+    options = dict(fit_options or {})
+    call = next(_CALLS)
+    _FORKED_POINTS[call] = points  # before the pool forks its workers
+    try:
+        # fork, not spawn or forkserver: the workers inherit the points, and those methods
+        # would re-run the main module in every worker, which a Snakemake script
+        # (scripts/phase_map.py) is, without a __main__ guard
+        context = multiprocessing.get_context("fork")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(_fit_range, call, i, min(i + size, len(points)), options, shared_amplitude)
+                       for i in range(0, len(points), size)]
+
+            def results() -> list[dict[str, Any]]:
+                return [fit for future in futures for fit in future.result()]
+
+            try:
+                yield results
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    finally:
+        del _FORKED_POINTS[call]
+
+
 def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) -> dict[str, Any]:
     """Seed-averaged profile for the figures (not fitted); NaN when the shell grids differ."""
     try:
@@ -491,7 +589,8 @@ def _display_profile(profiles: list[Mapping[str, Any]], min_seeds_scatter: int) 
 
 
 def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
-                  min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> xr.Dataset:
+                  min_seeds_scatter: int = 3, shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE,
+                  workers: int = 1) -> xr.Dataset:
     """Every parameter point: the joint fit of all its seeds, the class fractions, a display profile.
 
     Only the seeds without an :func:`exclusion_reason` (converged, jammed) are fitted and
@@ -508,6 +607,9 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         scatter (see :func:`ensemble_profile`); the fit does not use them.
     shared_amplitude : bool
         Amplitude model of the joint fit.
+    workers : int
+        Processes the joint fits of the points run in (:func:`fit_points`); the
+        summary is the same for any number.
 
     Returns
     -------
@@ -526,15 +628,19 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     for record in records:
         c = _coordinates(record)
         groups.setdefault(tuple(c[k] for k in ENSEMBLE_DIMS), []).append(record)
+    points = sorted(groups.items())
+    # runs that did not converge or are not jammed stay in the phase map, flagged, and
+    # are never fitted; state means and the display profile use the fitted seeds too
+    fitted = [[m for m in all_members if not exclusion_reason(m)] for _, all_members in points]
+    with fitting_points(fitted, fit_options, shared_amplitude=shared_amplitude, workers=workers) as fits_done:
+        # what needs no joint fit is done while the workers fit (with one worker, before the fits)
+        crossover = build_crossover(records)
+        shown_of = [members or all_members for (_, all_members), members in zip(points, fitted)]
+        displays = [_display_profile([m["profile"] for m in shown], min_seeds_scatter) for shown in shown_of]
+        fits = fits_done()
     rows, shell_rows = [], []
-    for key, all_members in sorted(groups.items()):
-        # runs that did not converge or are not jammed stay in the phase map, flagged, and
-        # are never fitted; state means and the display profile use the fitted seeds too
+    for (key, all_members), members, shown, ens, fit in zip(points, fitted, shown_of, displays, fits):
         excluded = [(m, exclusion_reason(m)) for m in all_members if exclusion_reason(m)]
-        members = [m for m in all_members if not exclusion_reason(m)]
-        shown = members or all_members
-        ens = _display_profile([m["profile"] for m in shown], min_seeds_scatter)
-        fit = fit_point(members, fit_options, shared_amplitude=shared_amplitude)
         responses = [record_response(m) for m in members]
         left_out = (f"{len(excluded)} of {len(all_members)} seeds left out: "
                     + ", ".join(f"seed {_get(m, ('parameters', 'seed'))} ({why})" for m, why in excluded)
@@ -609,7 +715,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
-    ds = xr.merge([ds, build_crossover(records)], join="outer", compat="no_conflicts")
+    ds = xr.merge([ds, crossover], join="outer", compat="no_conflicts")
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
