@@ -413,6 +413,24 @@ def nll_per_dof(rows: dict, sel: np.ndarray, v: np.ndarray) -> float:
     return float(np.sum(dof * np.log(v[sel]) + S / v[sel]) / np.sum(dof))
 
 
+def project_out_classical(dev: np.ndarray, w: np.ndarray, r: np.ndarray, r_out: float):
+    """Seed deviations cleared of the classical profile, scaled to unit variance per shell.
+
+    ``dev`` and ``w`` (weights, 1 / variance) have shape (seeds, shells), ``r``
+    the shells' radii [lj length].  Each row loses its weighted least-squares
+    component along ``r_out**3 / r**2 - r`` and is divided by ``sqrt(1 - h)``,
+    ``h`` the shell's leverage, so that ``w * dev**2`` is 1 on average when the
+    weights are right.  Returns the deviations and a mask of the shells with
+    ``h <= MAX_LEVERAGE`` (the others are not usable).
+    """
+    b = classical_basis(r, r_out)
+    bwb = np.sum(w * b * b, 1, keepdims=True)
+    resid = dev - np.sum(w * b * dev, 1, keepdims=True) / bwb * b
+    h = w * b * b / bwb
+    keep = h <= MAX_LEVERAGE
+    return resid / np.sqrt(np.where(keep, 1 - h, 1.0)), keep
+
+
 def seed_pulls(groups: dict, correction=None, project_classical: bool = False) -> dict:
     """Per seed: how far its shell means lie from the other seeds', in its own stated errors.
 
@@ -452,11 +470,8 @@ def seed_pulls(groups: dict, correction=None, project_classical: bool = False) -
         dev = m - others_mean
         if project_classical:
             r_out = float(np.mean([r["r_out"] for r in runs]))
-            b = classical_basis(ps["x"][f] * r_out, r_out)
-            bwb = np.sum(w * b * b, 1, keepdims=True)
-            dev = dev - np.sum(w * b * dev, 1, keepdims=True) / bwb * b
-            h = w * b * b / bwb
-            z2 = np.where(h <= MAX_LEVERAGE, w * dev**2 / np.where(h < 1, 1 - h, 1.0), np.nan)
+            dev, keep = project_out_classical(dev, w, ps["x"][f] * r_out, r_out)
+            z2 = np.where(keep, w * dev**2, np.nan)
         else:
             z2 = w * dev**2
         out[key] = {"seeds": [int(r["seed"]) for r in runs], "pull": np.nanmean(z2, 1).tolist(),
@@ -504,12 +519,7 @@ def pull_rows(groups: dict, wall_exclusion: float, project_classical: bool = Fal
         if project_classical:
             vm = ps["var_each"][:, f] * variance_factor(ps["x"][f], DEFAULT_CORRECTION)
             w = 1.0 / (vm + (vm.sum(0) - vm) / (n - 1) ** 2)
-            b = classical_basis(ps["x"][f] * r_out, r_out)
-            bwb = np.sum(w * b * b, 1, keepdims=True)
-            dev = dev - np.sum(w * b * dev, 1, keepdims=True) / bwb * b
-            h = w * b * b / bwb
-            keep = h <= MAX_LEVERAGE
-            dev = dev / np.sqrt(np.where(keep, 1 - h, 1.0))
+            dev, keep = project_out_classical(dev, w, ps["x"][f] * r_out, r_out)
         # weighted by (n - 1) / n, like the dof, so that the maximum-likelihood g is the mean pull
         cols["S"].extend(((n - 1) / n * dev**2).ravel().tolist())
         cols["keep"].extend(keep.ravel().tolist())
