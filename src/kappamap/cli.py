@@ -317,12 +317,11 @@ def _cmd_paper_table(args: argparse.Namespace) -> int:
     for path in write_paper_table(ds, args.out):
         print(path)
     if args.figures:
-        for case in PAPER_CASES:
-            fig = case_figures(records, [case], fit_options=options, n_atoms=args.n_atoms).get(case.name)
-            if fig is not None:
-                path = Path(f"{args.out}_{case_slug(case)}.png")
-                fig.savefig(path, dpi=110)
-                print(path)
+        figures = case_figures(records, fit_options=options, n_atoms=args.n_atoms)
+        for case in (c for c in PAPER_CASES if c.name in figures):
+            path = Path(f"{args.out}_{case_slug(case)}.png")
+            figures[case.name].savefig(path, dpi=110)
+            print(path)
     return 0
 
 

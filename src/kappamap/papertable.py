@@ -249,9 +249,8 @@ def paper_table_markdown(ds: xr.Dataset) -> str:
 
 
 def case_slug(case: PaperCase) -> str:
-    """A file-name part for a case, e.g. ``soft-phi0.649-30pct``."""
-    kind = case.name.split()[0]
-    return f"{kind}-phi{case.phi:.3f}-{case.inflation:g}pct".replace("0.700", "0.70")
+    """A file-name part for a case, e.g. ``soft-phi0.649-30pct`` or ``stiff-phi0.7-30pct``."""
+    return f"{case.name.split()[0]}-phi{case.phi:g}-{case.inflation:g}pct"
 
 
 def case_figures(records: Sequence[Mapping[str, Any]], cases: Sequence[PaperCase] = PAPER_CASES,
