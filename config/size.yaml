@@ -10,7 +10,7 @@
 #   .venv/bin/snakemake --profile profiles/local \
 #       $(.venv/bin/kappamap runs --configfile config/size.yaml --match n_atoms~2000/) \
 #       --configfile config/size.yaml
-# Add N = 42876 (3 seeds of the soft case, 8 of the stiff) with a second config file:
+# Add N = 42876 (5 seeds of the soft case, 8 of the stiff) with a second config file:
 #   --configfile config/size.yaml config/size-full.yaml
 # Numbers in YAML: write 2.0e+5 or 200000 (PyYAML reads "2e5" as a string).
 sweep:

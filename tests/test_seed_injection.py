@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import warnings
 from pathlib import Path
 
@@ -129,3 +130,40 @@ def test_joint_fit_of_seeds_is_not_fooled_by_their_dilation_scatter():
     default, n = _joint_null_calls(points, np.random.default_rng(7), 12)
     assert plain >= 12, f"{plain} of {n}"
     assert default <= 4, f"{default} of {n}"
+
+
+def test_joint_subset_nulls_draw_distinct_seeds_of_one_point():
+    """validation/coverage.py --joint-subsets: nulls of K seeds drawn from points with more than K,
+    each seed once per null, its deviation from the mean of all the point's seeds.  On the two real
+    8-seed points (tests/data) the default fit calls none of 24 such 3-seed nulls screened (the bound
+    is the full joint nulls' of the test above); without the between-seed variances and the
+    leave-one-seed-out check it calls more than 4."""
+    sys.path.insert(0, str(Path(__file__).parent.parent / "validation"))
+    import coverage as cov  # noqa: E402
+
+    points, inputs_by_point = {}, {}
+    for n_point, point in enumerate(json.loads(DILATION_DATA.read_text())["points"]):
+        seeds = [(profile_input(run["profile"])[0], float(run["profile"]["r_out"]), float(run["profile"]["r_in"]))
+                 for run in point["runs"]]
+        dev, _ = _deviations(seeds)
+        rows, pairs = [], []
+        for (p, r_out, r_in), d, run in zip(seeds, dev, point["runs"]):
+            base = fit_profile(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_in, cov=p.cov, r_spread=p.r_spread)
+            truth = base.amplitude_classical * shell_basis(np.asarray(p.r), np.asarray(p.r_spread), 0.0, r_out)
+            rows.append({"r_out": r_out, "rd": type("R", (), {"r_in": r_in})(), "inflation": run["inflation_percent"],
+                         "seed": run["parameters"]["seed"]})
+            pairs += [(sign, type(p)(**{**vars(p), "d_r": truth + sign * d})) for sign in (1.0, -1.0)]
+        par = point["runs"][0]["parameters"]
+        key = tuple((k, par[k]) for k in ("n_atoms", "k_n", "phi", "drag_ratio")) + (
+            ("inflation_percent", float(point["runs"][0]["inflation_percent"])),)
+        points[key], inputs_by_point[key] = rows, {0.0: pairs}
+    first = next(iter(points))
+    few = first[:-1] + (("inflation_percent", -1.0),)  # a point with only 3 seeds gives no 3-seed subsets
+    points[few], inputs_by_point[few] = points[first][:3], {0.0: inputs_by_point[first][0.0][:6]}
+    cov.FIT_OPTIONS = {}
+    fits = cov.joint_subset_fits(points, inputs_by_point, 3, 12, np.random.default_rng(11))
+    assert len(fits) == 24
+    assert all(f["n_seeds"] == 3 and f["n_seeds_point"] == 8 and len(set(f["seeds"])) == 3 for f in fits)
+    assert len({tuple(f["seeds"]) for f in fits}) > 6
+    calls = sum(f["response"] in ("anomalous", "fast-decay") for f in fits)
+    assert calls <= 4, f"{calls} of {len(fits)}"

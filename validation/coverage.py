@@ -14,7 +14,11 @@ GLS) is taken off its shell means before the mean over seeds is formed, so the
 seed-to-seed scatter of the amplitude (a nuisance that the fit absorbs) is not
 counted as noise.  Every deviation is used with both signs (the noise is
 symmetric), and a joint fit of all seeds of a point is made with random signs
-per seed.
+per seed.  ``--joint-subsets K[,K...]`` adds joint fits of K seeds drawn at
+random from the points that have more than K: their deviations are from the
+mean of all the point's seeds, so the K of a null are nearly independent
+(correlation -1/(n-1)), unlike the n deviations of an n-seed point, which sum
+to zero and, with n = 3, give only 4 distinct sign patterns.
 
 The choice of the sign-flip block: the surrogates' inter-shell correlations of
 the shell means are compared with the seeds' (both in units of the error
@@ -156,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check-per-run", type=int, default=24, help="surrogates per run for the correlation check")
     ap.add_argument("--blocks", default="none,1,2,3", help="sign-flip blocks in shells (none: whole radius)")
     ap.add_argument("--joint-replicas", type=int, default=16, help="joint seed-scatter fits per point and truth")
+    ap.add_argument("--joint-subsets", type=lambda t: [int(x) for x in t.split(",") if x], default=[],
+                    help="also joint fits of K seeds drawn from points with more than K (comma-separated K)")
     ap.add_argument("--seed", type=int, default=20261217)
     ap.add_argument("--dilation-nuisance", choices=("0", "1", "default"), default="default",
                     help="fit with (1) or without (0) a free dilation c r per seed (default: the fit's default)")
@@ -215,6 +221,31 @@ def seed_deviations(runs: list[dict]) -> dict:
     return points
 
 
+def joint_subset_fits(points: dict, inputs_by_point: dict, size: int, replicas: int,
+                      rng: np.random.Generator) -> list[dict]:
+    """Joint fits of ``size`` seeds drawn from every point with more, each seed with a random sign.
+
+    ``inputs_by_point[point][kappa]`` holds, seed by seed, the (sign, fit input) pairs of sign +1 then -1.
+    """
+    fits = []
+    for point, seeds in points.items():
+        if len(seeds) <= size:
+            continue
+        for kappa, pairs in inputs_by_point[point].items():
+            plus, minus = pairs[0::2], pairs[1::2]
+            for _ in range(replicas):
+                chosen = rng.choice(len(seeds), size=size, replace=False)
+                pick = rng.integers(2, size=size)
+                chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in zip(chosen, pick)]
+                r_out = float(np.mean([seeds[i]["r_out"] for i in chosen]))
+                r_in = float(np.mean([seeds[i]["rd"].r_in for i in chosen]))
+                fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa,
+                                    point=point_label(point), inflation=seeds[0]["inflation"], fold=-1,
+                                    n_seeds=size, n_seeds_point=len(seeds),
+                                    seeds=sorted(int(seeds[i]["seed"]) for i in chosen)))
+    return fits
+
+
 def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: float) -> dict:
     n_atoms = runs[0]["n_atoms"]
     points = seed_deviations(runs)
@@ -267,8 +298,9 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
 
     # 3. test 2: seed scatter plus a known truth, own covariance; single runs (both signs) and joint fits
     seed_fits, joint_fits = [], []
+    inputs_by_point: dict = {}
     for point, seeds in points.items():
-        inputs = {}
+        inputs = inputs_by_point[point] = {}
         for s in seeds:
             rd, r_out = s["rd"], s["r_out"]
             d0 = s["amp_gls"] * float(classical_basis(rd.r_in, r_out))
@@ -293,6 +325,8 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in enumerate(pick)]
                 joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa, point=point_label(point),
                                           inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
+    subset_fits = {k: joint_subset_fits(points, inputs_by_point, k, args.joint_replicas, rng)
+                   for k in args.joint_subsets}
     print(f"  seed-scatter tests done, {time.time() - t0:.0f} s", flush=True)
 
     # share of the whitened seed scatter along a homogeneous dilation d ~ c r (shell mean c r_mean), per point
@@ -344,6 +378,11 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
             for pt in sorted({f["point"] for f in seed_fits})},
         "seed_scatter_joint": report(joint_fits),
         "seed_scatter_joint_fits": joint_fits,
+        "seed_scatter_joint_subsets": {str(k): {**report(fs), "points": sorted({f["point"] for f in fs}),
+                                                "false_anomalous_by_point": {
+            pt: sum(f["response"] == "anomalous" for f in fs if f["kappa_true"] == 0 and f["point"] == pt)
+            for pt in sorted({f["point"] for f in fs})}} for k, fs in subset_fits.items()},
+        "seed_scatter_joint_subset_fits": {str(k): fs for k, fs in subset_fits.items()},
         "notes": ("seed-scatter single fits use each deviation with both signs (2 fits per seed and truth); "
                   "joint fits draw random signs per seed, so replicas of one point are not independent: "
                   "the effective sample is about the number of points"),
@@ -351,7 +390,9 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
     }
     for name, rep in [(f"surrogates block {b}", out["surrogates"][b]) for b in out["surrogates"]] + [
             *([("surrogates chosen block, fold 1", out["surrogates_chosen_block_out_of_fold"])] if blocks else []),
-            ("seed scatter single", out["seed_scatter_single"]), ("seed scatter joint", out["seed_scatter_joint"])]:
+            ("seed scatter single", out["seed_scatter_single"]), ("seed scatter joint", out["seed_scatter_joint"]),
+            *[(f"seed scatter joint, subsets of {k} seeds", out["seed_scatter_joint_subsets"][k])
+              for k in out["seed_scatter_joint_subsets"]]]:
         cov = {k: round(v["coverage"]["rate"], 3) for k, v in rep["by_kappa_true"].items() if "coverage" in v}
         fa = rep.get("classical", {}).get("false_anomalous", {})
         print(f"N={n_atoms} {name}: coverage {cov}, false anomalous {fa.get('count')}/{fa.get('n')}", flush=True)
