@@ -325,7 +325,9 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in enumerate(pick)]
                 joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa, point=point_label(point),
                                           inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
-    subset_fits = {k: joint_subset_fits(points, inputs_by_point, k, args.joint_replicas, rng)
+    # their own generator (seeded by N), so adding subsets leaves every other draw as it was
+    rng_subsets = np.random.default_rng([args.seed, n_atoms])
+    subset_fits = {k: joint_subset_fits(points, inputs_by_point, k, args.joint_replicas, rng_subsets)
                    for k in args.joint_subsets}
     print(f"  seed-scatter tests done, {time.time() - t0:.0f} s", flush=True)
 
