@@ -5,7 +5,7 @@
 #   stiff: k_n = 2e5 lj pressure,  phi = 0.70,  +10 and +30 %
 # Fixed phi, not fixed P/k_n: the wall radius follows from phi, and the workflow has no
 # pressure control; the measured P/k_n of every N is in docs/size-scaling.md.
-# Seeds: 8 at N = 2000, 6 at 5000, 4 at 10000, 3 at 20000 (from the cost table in
+# Seeds: 8 at N = 2000, 6 at 5000, 4 at 10000, 6 at 20000 (from the cost table in
 # docs/size-scaling.md).  Run one size (targets go before --configfile):
 #   .venv/bin/snakemake --profile profiles/local \
 #       $(.venv/bin/kappamap runs --configfile config/size.yaml --match n_atoms~2000/) \
