@@ -12,7 +12,8 @@ import xarray as xr
 
 from kappamap.cli import main
 from kappamap.models import classical_from_d0, screened_from_d0
-from kappamap.papertable import PAPER_CASES, RADII, build_paper_table, case_slug, write_paper_table
+from kappamap.papertable import (PAPER_CASES, RADII, build_paper_table, case_slug, paper_table_markdown,
+                                 write_paper_table)
 
 R = np.arange(1.5, 23.5, 1.0)  # shell radii, lj length
 R_WALL = 24.3  # lj length
@@ -101,6 +102,12 @@ def test_written_files_agree(table, tmp_path):
     assert "arXiv 2209.05311" in text
     missing = len(PAPER_CASES) - 2  # the synthetic records hold only the stiff and phi = 0.649 +30 % cases
     assert text.count("| not run |") == 2 * missing  # two modes each
+    # the kappa of a fit on the modified Bessel branch is marked as such, and only that one
+    negative = int((table["kappa2"] < 0).sum())
+    assert text.count("kappa^2 < 0") == negative
+    flipped = table.copy(deep=True)
+    flipped["kappa2"] = flipped["kappa2"].where(flipped["kappa2"].isnull(), -0.01)
+    assert paper_table_markdown(flipped).count("kappa^2 < 0") == int((flipped["response"] != "not run").sum())
 
 
 def test_paper_table_command_from_result_records(tmp_path):

@@ -238,6 +238,8 @@ def paper_table_markdown(ds: xr.Dataset) -> str:
             f = c.sel(radii=radii)
             kappa = (f"{_fmt(float(f['kappa']))} [{_fmt(float(f['kappa_lo']))}, {_fmt(float(f['kappa_hi']))}]"
                      if f["response"].item() != "not run" else "-")
+            if float(f["kappa2"]) < 0:  # a bare kappa would read as a screening length
+                kappa += " (kappa^2 < 0: decays faster than 1/r^2)"
             d0 = (f"{_fmt(float(f['d0']))} ± {_fmt(float(f['d0_err']), 2)}"
                   if math.isfinite(float(f["d0"])) else "-")
             lines.append(f"| {case} | {int(c['n_seeds'])} | {radii} | {f['response'].item()} | {kappa} | "
