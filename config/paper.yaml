@@ -5,7 +5,7 @@
 #   k_n = 2000, phi = 0.647, 30 %   (the text's variant of the same figure)
 #   k_n = 2000, phi = 0.649, 30 %   kappa = 0.669 in the paper (caption; the text says 10 %)
 #   k_n = 2000, phi = 0.649, 10 %   (the text's variant)
-# with seeds 1-3 (the phi = 0.649 case 1-5).  The grid below gives the phi = 0.647 cases; the
+# with seeds 1-5 (the stiff case 1-3).  The grid below gives the phi = 0.647 cases; the
 # others come from config/paper_points.tsv.  Cost estimate:
 # docs/paper-scale.md.  Run one point, e.g.
 #   snakemake --profile profiles/local $(kappamap runs --configfile config/paper.yaml \
@@ -18,7 +18,7 @@ sweep:
   phi: [0.647]
   inflation: [10.0, 30.0]
   drag_ratio: [0.0035]
-  seeds: [1, 2, 3]
+  seeds: [1, 2, 3, 4, 5]
   n_seeds: 0
 extra_points: config/paper_points.tsv
 lammps:

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from conftest import REPO
 
@@ -40,3 +41,27 @@ def test_reads_the_committed_size_study():
     assert len(df) > 50 and df.contacts_changed_fraction.between(0, 1).all()
     assert set(pe.POINT) <= set(df.columns)
     assert np.allclose(np.sign(df.signed_kappa), np.sign(df.kappa2))
+
+
+def test_null_failures_are_set_beside_the_spread_of_contact_changes(tmp_path):
+    import json
+
+    rows = []
+    for phi, changes in ((0.60, [0.01, 0.02, 0.3]), (0.61, [0.1, 0.12, 0.11]), (0.62, [0.05, 0.06, 0.5]),
+                         (0.63, [0.2, 0.21, 0.22])):
+        for seed, c in enumerate(changes):
+            rows.append({"source": "m", "n_atoms": 2000, "k_n": 2000.0, "phi": phi, "drag_ratio": 0.0035,
+                         "inflation": 10.0, "seed": seed, "contacts_changed_fraction": c})
+    df = pd.DataFrame(rows)
+    label = "N=2000,k_n=2000,phi={:g},drag_ratio=0.0035,inflation=10"
+    false_calls = {0.60: 3, 0.61: 0, 0.62: 4, 0.63: 0}
+    fits = [{"point": label.format(phi), "kappa_true": 0.0, "response": "anomalous" if i < n else "quasi-elastic"}
+            for phi, n in false_calls.items() for i in range(8)]
+    path = tmp_path / "coverage_joint_n2000.json"
+    path.write_text(json.dumps({"seed_scatter_joint_fits": fits, "seed_scatter_single_false_anomalous_by_point": {}}))
+    out = pe.null_failures_by_spread(df, [path])
+    by_point = {r["point"]: r for r in out["points"]}
+    assert by_point[label.format(0.60)]["contacts_changed_spread"] == pytest.approx(30.0)
+    assert by_point[label.format(0.62)]["joint_false_anomalous"] == 4
+    assert by_point[label.format(0.63)]["joint_nulls"] == 8
+    assert out["spearman_spread_vs_false_calls"] > 0.5

@@ -20,11 +20,20 @@ seeds of each point (``--permutations`` draws).
 
 writes the JSON and, beside it, a figure (delta_bic and signed kappa against
 the contact changes, one panel per stiffness).
+
+With ``--coverage FILE ...`` (the ``coverage_joint_n<N>.json`` of
+``validation/coverage.py --seed-scatter-only``) and ``--coverage-maps`` (the
+phase maps of the runs those files were made from) it also sets, point by point,
+the spread of the seeds' contact changes (largest over smallest) beside the
+false "anomalous" calls of that point's seed-scatter nulls (single runs, joint
+fits, joint fits of seed subsets), with their rank correlation over points.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
 import sys
 from pathlib import Path
 
@@ -79,6 +88,49 @@ def within_point(df: pd.DataFrame, column: str, rng: np.random.Generator, permut
                                  / (1 + permutations))}
 
 
+def _point_key(label: str) -> tuple:
+    """(N, k_n, phi, inflation) of a coverage.py point label such as 'N=2000,k_n=2000,phi=0.647,...'."""
+    kv = dict(item.split("=") for item in label.split(","))
+    return int(kv["N"]), float(kv["k_n"]), round(float(kv["phi"]), 6), float(kv["inflation"])
+
+
+def null_failures_by_spread(df: pd.DataFrame, coverage_files: list[Path]) -> dict:
+    """Per point: spread of the seeds' contact changes and the false calls of its seed-scatter nulls."""
+    spread = {}
+    for (n, k, phi, inflation), g in df.groupby(["n_atoms", "k_n", "phi", "inflation"]):
+        c = g.contacts_changed_fraction.to_numpy()
+        if len(c) >= 2 and c.min() > 0:
+            spread[(int(n), float(k), round(float(phi), 6), float(inflation))] = (float(c.max() / c.min()), len(c))
+    rows = []
+    for path in coverage_files:
+        cov = json.loads(Path(path).read_text())
+        joint = collections.Counter(f["point"] for f in cov["seed_scatter_joint_fits"]
+                                    if f["kappa_true"] == 0 and f["response"] == "anomalous")
+        joint_n = collections.Counter(f["point"] for f in cov["seed_scatter_joint_fits"] if f["kappa_true"] == 0)
+        subsets, subsets_n = collections.Counter(), collections.Counter()
+        for fits in cov.get("seed_scatter_joint_subset_fits", {}).values():
+            for f in fits:
+                if f["kappa_true"] == 0:
+                    subsets_n[f["point"]] += 1
+                    subsets[f["point"]] += f["response"] == "anomalous"
+        single = cov["seed_scatter_single_false_anomalous_by_point"]
+        for label in joint_n:
+            key = _point_key(label)
+            if key not in spread:
+                continue
+            rows.append({"point": label, "seeds": spread[key][1], "contacts_changed_spread": spread[key][0],
+                         "joint_false_anomalous": joint[label], "joint_nulls": joint_n[label],
+                         "subset_false_anomalous": subsets[label], "subset_nulls": subsets_n[label],
+                         "single_false_anomalous": single.get(label, 0)})
+    if len(rows) < 3:
+        return {"points": rows}
+    x = [r["contacts_changed_spread"] for r in rows]
+    y = [r["joint_false_anomalous"] + r["subset_false_anomalous"] + r["single_false_anomalous"] for r in rows]
+    rho, p = spearmanr(x, y)
+    return {"points": sorted(rows, key=lambda r: -r["contacts_changed_spread"]),
+            "spearman_spread_vs_false_calls": float(rho), "p": float(p)}
+
+
 def figure(df: pd.DataFrame, path: Path) -> None:
     stiffness = sorted(df.k_n.unique())
     fig, axes = plt.subplots(2, len(stiffness), figsize=(5 * len(stiffness), 7), squeeze=False, sharex=True)
@@ -110,6 +162,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HERE / "results" / "plasticity_evidence.json")
     ap.add_argument("--permutations", type=int, default=4000)
     ap.add_argument("--seed", type=int, default=20261215)
+    ap.add_argument("--coverage", type=Path, nargs="*", default=[],
+                    help="coverage_joint_n<N>.json files of validation/coverage.py --seed-scatter-only")
+    ap.add_argument("--coverage-maps", type=Path, nargs="*", default=None,
+                    help="the phase maps of the runs those files were made from (default: all phase maps)")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     df = run_table(args.phase_maps)
@@ -125,16 +181,32 @@ def main(argv: list[str] | None = None) -> int:
             "pooled_spearman_delta_bic": float(rho), "pooled_p": float(p),
             "within_point_delta_bic": within_point(g, "delta_bic", rng, args.permutations),
             "within_point_signed_kappa": within_point(g, "signed_kappa", rng, args.permutations)}
+    out["by_n_atoms"] = {str(int(n)): {"within_point_delta_bic": within_point(g, "delta_bic", rng, args.permutations),
+                                       "within_point_signed_kappa": within_point(g, "signed_kappa", rng,
+                                                                                 args.permutations)}
+                         for n, g in df.groupby("n_atoms")}
     out["all"] = {"within_point_delta_bic": within_point(df, "delta_bic", rng, args.permutations),
                   "within_point_signed_kappa": within_point(df, "signed_kappa", rng, args.permutations)}
+    if args.coverage:
+        maps = {str(p) for p in (args.coverage_maps or args.phase_maps)}
+        out["seed_scatter_nulls_by_contact_spread"] = null_failures_by_spread(df[df.source.isin(maps)], args.coverage)
     write_results(args.out, out)
     figure(df, args.out.with_suffix(".png"))
-    for k, v in [*out["by_k_n"].items(), ("all", out["all"])]:
+    for k, v in [*out["by_k_n"].items(), *[(f"all, N={n}", v) for n, v in out["by_n_atoms"].items()],
+                 ("all", out["all"])]:
         w, s = v["within_point_delta_bic"], v["within_point_signed_kappa"]
         print(f"k_n={k}: within-point spearman with delta_bic {w.get('mean_spearman', float('nan')):.2f} "
               f"(null {w.get('null_mean', float('nan')):.2f} +- {w.get('null_sd', float('nan')):.2f}, "
               f"p = {w.get('p_one_sided', float('nan')):.3g}, {w.get('points')} points); with signed kappa "
               f"{s.get('mean_spearman', float('nan')):.2f} (p two-sided = {s.get('p_two_sided', float('nan')):.3g})")
+    nulls = out.get("seed_scatter_nulls_by_contact_spread")
+    if nulls and "p" in nulls:
+        print(f"seed-scatter null false calls against the spread of contact changes over {len(nulls['points'])} "
+              f"points: spearman {nulls['spearman_spread_vs_false_calls']:.2f} (p = {nulls['p']:.2g})")
+        for r in nulls["points"][:6]:
+            print(f"  {r['point']}: spread {r['contacts_changed_spread']:.1f}, joint {r['joint_false_anomalous']}/"
+                  f"{r['joint_nulls']}, subsets {r['subset_false_anomalous']}/{r['subset_nulls']}, single "
+                  f"{r['single_false_anomalous']}")
     return 0
 
 
