@@ -50,7 +50,8 @@ def record(seed, d_r, sem, r_mean, r_std, cov=None, response="quasi-elastic", k_
     if cov is not None:
         prof["d_r_cov"] = np.asarray(cov).tolist()
     return {"parameters": {"n_atoms": 4000, "k_n": k_n, "phi": 0.65, "drag_ratio": 0.1, "seed": seed},
-            "inflation": {"inflation_percent": 10.0, "contacts_changed": 5.0},
+            "inflation": {"inflation_percent": 10.0, "contacts_changed": 5.0,
+                          "contacts_changed_fraction": 0.01 * seed},
             "pack": {"pressure_wall": 1.0, "contact_number": 6.0},
             "fit": {"response": response}, "converged": True, "profile": prof}
 
@@ -157,6 +158,10 @@ def test_summary_classes_fractions_and_flags():
     assert float(point.fast_decay_fraction) == 0.5
     assert float(point.quasi_elastic_fraction) == 0.25
     assert int(point.response) == RESPONSE_CODES["anomalous"]
+    # the spread of the seeds' contact changes (seeds 0-3 record 0.01 * seed)
+    assert float(point.contacts_changed_fraction_min) == 0.0
+    assert float(point.contacts_changed_fraction_max) == pytest.approx(0.03)
+    assert summary["contacts_changed_fraction_max"].attrs["units"] == "dimensionless"
     assert float(point.kappa_lo) <= 0.5 <= float(point.kappa_hi)
     assert float(point.kappa_lo) < float(point.kappa) < float(point.kappa_hi)
     assert int(point.fit_covariance) == 1 and int(point.n_seeds) == 4

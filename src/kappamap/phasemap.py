@@ -12,6 +12,7 @@ import contextlib
 import gc
 import itertools
 import json
+import math
 import multiprocessing
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -165,6 +166,13 @@ def _seed_mean(members: list[Mapping[str, Any]], path: tuple[str, ...]) -> float
     # its overhead, which was 0.1 s of the summary of 10^4 runs
     kept = ~np.isnan(values)
     return float(np.add.reduce(np.where(kept, values, 0.0)) / np.count_nonzero(kept))
+
+
+def _seed_extremes(members: list[Mapping[str, Any]], path: tuple[str, ...]) -> tuple[float, float]:
+    """Smallest and largest value over seeds of one record value; NaN where no seed recorded it."""
+    values = [float(v) for v in (_get(m, path) for m in members) if v is not None]
+    values = [v for v in values if math.isfinite(v)]
+    return (min(values), max(values)) if values else (float("nan"), float("nan"))
 
 
 def _coordinates(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -664,6 +672,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
             excess_contact_number=_seed_mean(shown, ("pack", "excess_contact_number")),
             contact_number=_seed_mean(shown, ("pack", "contact_number")),
             contacts_changed=_seed_mean(shown, ("inflation", "contacts_changed")),
+            **dict(zip(("contacts_changed_fraction_min", "contacts_changed_fraction_max"),
+                       _seed_extremes(shown, ("inflation", "contacts_changed_fraction")))),
             contact_damping_ratio_typical=_seed_mean(shown, ("derived", "contact_damping_ratio_typical")),
             nonaffine_fraction=_seed_mean(shown, ("plasticity", "nonaffine_fraction_median")),
             sem_method=ens["sem_method"],
@@ -703,6 +713,11 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
         "excess_contact_number": ("dimensionless", "seed mean of Z - 6, Z without rattlers (packing)"),
         "contact_number": ("dimensionless", "seed mean of the contact number (no rattlers)"),
         "contacts_changed": ("dimensionless", "seed mean of contacts broken plus made"),
+        "contacts_changed_fraction_min": ("dimensionless", "smallest fraction of contacts broken or made by "
+                                                           "the inflation over the seeds"),
+        "contacts_changed_fraction_max": ("dimensionless", "largest fraction of contacts broken or made by "
+                                                           "the inflation over the seeds (a large max/min: "
+                                                           "seeds that rearranged and seeds that did not)"),
         "contact_damping_ratio_typical": ("dimensionless", "seed mean of the contact damping ratio at the mean "
                                                            "delta R_eff"),
         "nonaffine_fraction": ("dimensionless", "seed mean of the median non-affine fraction"),
