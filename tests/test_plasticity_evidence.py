@@ -55,13 +55,16 @@ def test_null_failures_are_set_beside_the_spread_of_contact_changes(tmp_path):
     df = pd.DataFrame(rows)
     label = "N=2000,k_n=2000,phi={:g},drag_ratio=0.0035,inflation=10"
     false_calls = {0.60: 3, 0.61: 0, 0.62: 4, 0.63: 0}
-    fits = [{"point": label.format(phi), "kappa_true": 0.0, "response": "anomalous" if i < n else "quasi-elastic"}
+    fits = [{"point": label.format(phi), "kappa_true": 0.0, "response": "anomalous" if i < n else "quasi-elastic",
+             "coordinates": {"n_atoms": 2000, "k_n": 2000.0, "phi": phi, "drag_ratio": 0.0035,
+                             "inflation_percent": 10.0}}
             for phi, n in false_calls.items() for i in range(8)]
     path = tmp_path / "coverage_joint_n2000.json"
-    path.write_text(json.dumps({"seed_scatter_joint_fits": fits, "seed_scatter_single_false_anomalous_by_point": {}}))
+    path.write_text(json.dumps({"seed_scatter_joint_fits": fits, "seed_scatter_single_classical_fits": fits[:2]}))
     out = pe.null_failures_by_spread(df, [path])
     by_point = {r["point"]: r for r in out["points"]}
     assert by_point[label.format(0.60)]["contacts_changed_spread"] == pytest.approx(30.0)
     assert by_point[label.format(0.62)]["joint_false_anomalous"] == 4
     assert by_point[label.format(0.63)]["joint_nulls"] == 8
+    assert by_point[label.format(0.60)]["single_nulls"] == 2 and by_point[label.format(0.60)]["single_false_anomalous"] == 2
     assert out["spearman_spread_vs_false_calls"] > 0.5

@@ -64,6 +64,16 @@ def point_of(record: dict) -> tuple:
         ("inflation_percent", float(record["inflation"]["inflation_percent"])),)
 
 
+#: the coordinates of a point in the results files (the sweep's axes; inflation in %)
+POINT_COORDINATES = ("n_atoms", "k_n", "phi", "drag_ratio", "inflation_percent")
+
+
+def point_coordinates(point: tuple) -> dict:
+    """The sweep coordinates of a point key, for results files that are combined by coordinates."""
+    d = dict(point)
+    return {k: d.get(k) for k in POINT_COORDINATES}
+
+
 def point_label(point: tuple) -> str:
     """Short label of a point key (N, k_n, phi, drag ratio, inflation)."""
     d = dict(point)

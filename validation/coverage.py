@@ -49,7 +49,8 @@ from kappamap.surrogates import classical_truth, clean_residual, screened_truth,
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import KAPPAS, binomial, load_run, shell_means  # noqa: E402
-from common import find_runs, git_commit, packing_folds, point_label, point_of, write_results  # noqa: E402
+from common import (find_runs, git_commit, packing_folds, point_coordinates, point_label, point_of,  # noqa: E402
+                    write_results)
 
 HERE = Path(__file__).resolve().parent
 LAGS = (1, 2, 3)
@@ -240,7 +241,8 @@ def joint_subset_fits(points: dict, inputs_by_point: dict, size: int, replicas: 
                 r_out = float(np.mean([seeds[i]["r_out"] for i in chosen]))
                 r_in = float(np.mean([seeds[i]["rd"].r_in for i in chosen]))
                 fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa,
-                                    point=point_label(point), inflation=seeds[0]["inflation"], fold=-1,
+                                    point=point_label(point), coordinates=point_coordinates(point),
+                                    inflation=seeds[0]["inflation"], fold=-1,
                                     n_seeds=size, n_seeds_point=len(seeds),
                                     seeds=sorted(int(seeds[i]["seed"]) for i in chosen)))
     return fits
@@ -312,6 +314,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                     ds = s["real"].copy()
                     ds["d_r"] = ("r", t + sign * s["dev"])
                     seed_fits.append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, point=point_label(point),
+                                             coordinates=point_coordinates(point),
                                              inflation=s["inflation"], fold=s["fold"], seed=s["seed"], sign=sign))
                     inputs.setdefault(kappa, []).append((sign, profile_input(ds)[0]))
         if len(seeds) < 2:
@@ -324,6 +327,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                 pick = rng.integers(2, size=len(plus))
                 chosen_inputs = [(plus if p == 0 else minus)[i][1] for i, p in enumerate(pick)]
                 joint_fits.append(fit_row(fit_joint(chosen_inputs, r_out, r_in, **FIT_OPTIONS), kappa, point=point_label(point),
+                                          coordinates=point_coordinates(point),
                                           inflation=seeds[0]["inflation"], fold=-1, n_seeds=len(seeds)))
     # their own generator (seeded by N), so adding subsets leaves every other draw as it was
     rng_subsets = np.random.default_rng([args.seed, n_atoms])
@@ -378,6 +382,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "seed_scatter_single_false_anomalous_by_point": {
             pt: sum(f["response"] == "anomalous" for f in seed_fits if f["kappa_true"] == 0 and f["point"] == pt)
             for pt in sorted({f["point"] for f in seed_fits})},
+        "seed_scatter_single_classical_fits": [f for f in seed_fits if f["kappa_true"] == 0],
         "seed_scatter_joint": report(joint_fits),
         "seed_scatter_joint_fits": joint_fits,
         "seed_scatter_joint_subsets": {str(k): {**report(fs), "points": sorted({f["point"] for f in fs}),

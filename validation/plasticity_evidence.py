@@ -88,40 +88,39 @@ def within_point(df: pd.DataFrame, column: str, rng: np.random.Generator, permut
                                  / (1 + permutations))}
 
 
-def _point_key(label: str) -> tuple:
-    """(N, k_n, phi, inflation) of a coverage.py point label such as 'N=2000,k_n=2000,phi=0.647,...'."""
-    kv = dict(item.split("=") for item in label.split(","))
-    return int(kv["N"]), float(kv["k_n"]), round(float(kv["phi"]), 6), float(kv["inflation"])
+def _point_key(coordinates: dict) -> tuple:
+    """(N, k_n, phi, drag ratio, inflation) of a fit row's ``coordinates`` (validation/coverage.py)."""
+    return (int(coordinates["n_atoms"]), float(coordinates["k_n"]), round(float(coordinates["phi"]), 6),
+            round(float(coordinates["drag_ratio"]), 9), float(coordinates["inflation_percent"]))
 
 
 def null_failures_by_spread(df: pd.DataFrame, coverage_files: list[Path]) -> dict:
     """Per point: spread of the seeds' contact changes and the false calls of its seed-scatter nulls."""
     spread = {}
-    for (n, k, phi, inflation), g in df.groupby(["n_atoms", "k_n", "phi", "inflation"]):
+    for (n, k, phi, drag, inflation), g in df.groupby(["n_atoms", "k_n", "phi", "drag_ratio", "inflation"]):
         c = g.contacts_changed_fraction.to_numpy()
         if len(c) >= 2 and c.min() > 0:
-            spread[(int(n), float(k), round(float(phi), 6), float(inflation))] = (float(c.max() / c.min()), len(c))
-    rows = []
+            key = (int(n), float(k), round(float(phi), 6), round(float(drag), 9), float(inflation))
+            spread[key] = (float(c.max() / c.min()), len(c))
+    counts: dict = collections.defaultdict(collections.Counter)
+    labels = {}
     for path in coverage_files:
         cov = json.loads(Path(path).read_text())
-        joint = collections.Counter(f["point"] for f in cov["seed_scatter_joint_fits"]
-                                    if f["kappa_true"] == 0 and f["response"] == "anomalous")
-        joint_n = collections.Counter(f["point"] for f in cov["seed_scatter_joint_fits"] if f["kappa_true"] == 0)
-        subsets, subsets_n = collections.Counter(), collections.Counter()
-        for fits in cov.get("seed_scatter_joint_subset_fits", {}).values():
+        groups = {"joint": cov["seed_scatter_joint_fits"], "single": cov["seed_scatter_single_classical_fits"],
+                  "subset": [f for fits in cov.get("seed_scatter_joint_subset_fits", {}).values() for f in fits]}
+        for kind, fits in groups.items():
             for f in fits:
-                if f["kappa_true"] == 0:
-                    subsets_n[f["point"]] += 1
-                    subsets[f["point"]] += f["response"] == "anomalous"
-        single = cov["seed_scatter_single_false_anomalous_by_point"]
-        for label in joint_n:
-            key = _point_key(label)
-            if key not in spread:
-                continue
-            rows.append({"point": label, "seeds": spread[key][1], "contacts_changed_spread": spread[key][0],
-                         "joint_false_anomalous": joint[label], "joint_nulls": joint_n[label],
-                         "subset_false_anomalous": subsets[label], "subset_nulls": subsets_n[label],
-                         "single_false_anomalous": single.get(label, 0)})
+                if f["kappa_true"] != 0:
+                    continue
+                key = _point_key(f["coordinates"])
+                labels[key] = f["point"]
+                counts[key][f"{kind}_nulls"] += 1
+                counts[key][f"{kind}_false_anomalous"] += f["response"] == "anomalous"
+    rows = [{"point": labels[key], "coordinates": dict(zip(("n_atoms", "k_n", "phi", "drag_ratio", "inflation"), key)),
+             "seeds": spread[key][1], "contacts_changed_spread": spread[key][0],
+             **{name: c[name] for name in ("joint_false_anomalous", "joint_nulls", "subset_false_anomalous",
+                                           "subset_nulls", "single_false_anomalous", "single_nulls")}}
+            for key, c in counts.items() if key in spread]
     if len(rows) < 3:
         return {"points": rows}
     x = [r["contacts_changed_spread"] for r in rows]
@@ -206,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in nulls["points"][:6]:
             print(f"  {r['point']}: spread {r['contacts_changed_spread']:.1f}, joint {r['joint_false_anomalous']}/"
                   f"{r['joint_nulls']}, subsets {r['subset_false_anomalous']}/{r['subset_nulls']}, single "
-                  f"{r['single_false_anomalous']}")
+                  f"{r['single_false_anomalous']}/{r['single_nulls']}")
     return 0
 
 
