@@ -222,6 +222,12 @@ def seed_deviations(runs: list[dict]) -> dict:
     return points
 
 
+def false_anomalous_by_point(fits: list[dict]) -> dict:
+    """Per point label: the fits on classical truth called anomalous."""
+    return {pt: sum(f["response"] == "anomalous" for f in fits if f["kappa_true"] == 0 and f["point"] == pt)
+            for pt in sorted({f["point"] for f in fits})}
+
+
 def joint_subset_fits(points: dict, inputs_by_point: dict, size: int, replicas: int,
                       rng: np.random.Generator) -> list[dict]:
     """Joint fits of ``size`` seeds drawn from every point with more, each seed with a random sign.
@@ -379,16 +385,13 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "surrogates_chosen_block_out_of_fold": (report([f for f in sur_fits[chosen] if f["fold"] == 1])
                                                 if blocks else {}),
         "seed_scatter_single": report(seed_fits),
-        "seed_scatter_single_false_anomalous_by_point": {
-            pt: sum(f["response"] == "anomalous" for f in seed_fits if f["kappa_true"] == 0 and f["point"] == pt)
-            for pt in sorted({f["point"] for f in seed_fits})},
+        "seed_scatter_single_false_anomalous_by_point": false_anomalous_by_point(seed_fits),
         "seed_scatter_single_classical_fits": [f for f in seed_fits if f["kappa_true"] == 0],
         "seed_scatter_joint": report(joint_fits),
         "seed_scatter_joint_fits": joint_fits,
         "seed_scatter_joint_subsets": {str(k): {**report(fs), "points": sorted({f["point"] for f in fs}),
-                                                "false_anomalous_by_point": {
-            pt: sum(f["response"] == "anomalous" for f in fs if f["kappa_true"] == 0 and f["point"] == pt)
-            for pt in sorted({f["point"] for f in fs})}} for k, fs in subset_fits.items()},
+                                                "false_anomalous_by_point": false_anomalous_by_point(fs)}
+                                       for k, fs in subset_fits.items()},
         "seed_scatter_joint_subset_fits": {str(k): fs for k, fs in subset_fits.items()},
         "notes": ("seed-scatter single fits use each deviation with both signs (2 fits per seed and truth); "
                   "joint fits draw random signs per seed, so replicas of one point are not independent: "
