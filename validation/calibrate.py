@@ -110,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--seed", type=int, default=20261215)
+    ap.add_argument("--l-remove", type=int, default=2,
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
     ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
                     help="fit mode of the radii (kappamap.fit.floating)")
     args = ap.parse_args(argv)
@@ -133,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         fits, check = fits_by_n[n_atoms], check_by_n[n_atoms]
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
         keep = rd.r <= r_out - wx
-        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
         check[point]["seed_means"].append(shell_means(rd, edges, keep))
         # the error model's variance of this run: both scatters are measured in its units
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
@@ -243,7 +245,8 @@ def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: floa
         "points": sorted(point_label(p) for p in check),
         "seeds_per_point": sorted({len(c["seed_means"]) for c in check.values()}),
         "surrogates_per_run_and_truth": args.per_run,
-        "sectors": "12 icosahedral cones, randomly rotated per surrogate; l = 1, 2 removed per shell",
+        "sectors": "12 icosahedral cones, randomly rotated per surrogate",
+        "l_remove": args.l_remove,
         "surrogate_vs_seed_variance": surrogate_check,
         "rates": rates,
         "threshold_scan": scan,
