@@ -45,7 +45,7 @@ from kappamap.fit import fit_dataset
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
 from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
-from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
@@ -97,6 +97,127 @@ def rate_by_run(fits: list[dict], hit) -> dict:
 
 
 
+#: cleaning degrees tried by ``--l-remove auto`` (see :func:`prepare_size`)
+L_REMOVE_CANDIDATES = (2, 3, 4)
+
+
+def parse_l_remove(text: str) -> tuple[int, ...]:
+    """``"auto"`` -> :data:`L_REMOVE_CANDIDATES`; ``"3"`` -> (3,); ``"2,3"`` -> (2, 3)."""
+    if str(text).strip().lower() == "auto":
+        return L_REMOVE_CANDIDATES
+    values = tuple(int(t) for t in str(text).split(",") if t.strip())
+    if not values or min(values) < 1:
+        raise ValueError(f"--l-remove must be 'auto' or positive degrees, got {text!r}")
+    return values
+
+
+def variance_check(runs: list[dict], key: str) -> dict:
+    """Shell-mean variance of the surrogates and of the seeds, both over the error model's variance.
+
+    ``runs`` are the prepared runs of one size (:func:`prepare_size`); ``key`` names the
+    surrogates' shell-mean variances in them.  Seed: ``sum_p S_pk / v_pk / sum_p (n_p - 1)``
+    pooled over the points; surrogate: the mean over runs of ``var_sur / v``.
+    """
+    by_point = collections.defaultdict(list)
+    for run in runs:
+        by_point[run["point"]].append(run)
+    n_sh = min(len(run["seed_means"]) for run in runs)
+    seed_num, seed_dof, sur = np.zeros(n_sh), np.zeros(n_sh), []
+    for seeds in by_point.values():
+        if len(seeds) < 2:
+            continue
+        sm = np.array([run["seed_means"][:n_sh] for run in seeds])
+        vbar = np.nanmean(np.array([run["model_var"][:n_sh] for run in seeds]), axis=0)
+        ok = np.isfinite(vbar) & np.all(np.isfinite(sm), axis=0)
+        seed_num[ok] += (np.sum((sm - sm.mean(0)) ** 2, axis=0) / vbar)[ok]
+        seed_dof[ok] += len(sm) - 1
+        sur.append(np.where(ok, np.array([run[key][:n_sh] for run in seeds]).mean(0) / vbar, np.nan))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        seed_rel = np.where(seed_dof > 0, seed_num / seed_dof, np.nan)
+        sur_rel = np.nanmean(sur, axis=0) if sur else np.full(n_sh, np.nan)
+    return {"seed_variance_over_model": seed_rel.tolist(), "surrogate_variance_over_model": sur_rel.tolist(),
+            "surrogate_over_seed": (sur_rel / seed_rel).tolist(), "seed_dof": seed_dof.tolist()}
+
+
+def match_score(over_seed: list[float]) -> float:
+    """Median of surrogate / seed shell-mean variance over the shells from 1 lj length out.
+
+    Shell 0-1 lj length (the inflated sphere's first neighbours, never fitted) is left out.
+    """
+    v = np.asarray(over_seed[1:], dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    return float(np.median(v)) if len(v) else math.nan
+
+
+def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int, seed: int,
+                 block, wx: float, scaled_check: bool = True) -> tuple[list[dict], dict]:
+    """Load the runs of one size and choose the surrogates' cleaning degree from the seeds.
+
+    Each run's residual is cleaned of its ``1 <= l <= l_remove`` patterns for every
+    candidate degree, and ``n_check`` plain-flip surrogates per run (classical truth, no
+    fit) give the surrogates' shell-mean variance, compared with the seed-to-seed variance
+    of the same points (:func:`variance_check`).  The degree whose median ratio over the
+    shells (:func:`match_score`) is closest to 1 on a log scale is chosen: the surrogates
+    then carry the real runs' noise at the seeds' level, with the shape of each run's own
+    residual.  One candidate is used as given.
+
+    Returns the prepared runs (dicts with ``record``, ``rd``, ``r_out``, ``edges``,
+    ``keep``, ``point``, ``amp``, ``residual`` of the chosen degree, ``seed_means``,
+    ``model_var`` and the check's variances) and the choice (``l_remove``, the candidates'
+    scores and checks).
+    """
+    runs = []
+    for run_dir in run_dirs:
+        record, rd = load_run(run_dir)
+        r_out = float(record["derived"]["r_out"])
+        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
+        keep = rd.r <= r_out - wx
+        # the error model's variance of this run: both scatters are measured in its units
+        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
+        runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
+                     "point": point_of(record), "seed_means": shell_means(rd, edges, keep),
+                     "model_var": np.diag(real["d_r_cov"].to_numpy()), "residuals": {}})
+    n_atoms = int(runs[0]["record"]["parameters"]["n_atoms"])
+    checks = {}
+    for l_remove in candidates:
+        rng = np.random.default_rng([seed, n_atoms, l_remove])  # the same draws whatever the other candidates
+        for run in runs:
+            residual, amp = clean_residual(run["rd"], run["r_out"], run["edges"], l_remove=l_remove, r_min=run["rd"].r_in)
+            run["residuals"][l_remove], run["amp"] = residual, amp
+            truth0 = classical_truth(amp, run["r_out"])
+            factors = (("sur_var_plain", None), ("sur_var", SPECTRAL_CORRECTION)) if scaled_check else (("sur_var_plain", None),)
+            for key, factor in factors:
+                m = np.array([shell_means(surrogate(run["rd"], residual, truth0, run["edges"], run["r_out"], rng,
+                                                    shell_mean_factor=factor, radial_block=block), run["edges"], run["keep"])
+                              for _ in range(n_check)])
+                run[f"{key}_{l_remove}"] = np.var(m, axis=0, ddof=1)
+        checks[l_remove] = variance_check(runs, f"sur_var_plain_{l_remove}")
+    scores = {l: match_score(c["surrogate_over_seed"]) for l, c in checks.items()}
+    finite = [l for l in candidates if math.isfinite(scores[l])]
+    chosen = candidates[0] if len(candidates) == 1 or not finite else min(finite, key=lambda l: abs(math.log(scores[l])))
+    for run in runs:
+        run["residual"] = run["residuals"][chosen]
+        run["sur_var_plain"] = run[f"sur_var_plain_{chosen}"]
+        run["sur_var"] = run.get(f"sur_var_{chosen}")
+        del run["residuals"]
+    choice = {"l_remove": chosen, "candidates": list(candidates),
+              "median_surrogate_over_seed": {str(l): scores[l] for l in candidates},
+              "surrogate_over_seed_by_l_remove": {str(l): checks[l]["surrogate_over_seed"] for l in candidates},
+              "rule": "the candidate whose median surrogate / seed shell-mean variance (shells from 1 lj length "
+                      "out) is closest to 1 on a log scale"}
+    return runs, choice
+
+
+def runs_by_size(run_dirs: list[Path], sizes: list[int] | None) -> dict[int, list[Path]]:
+    """Run directories grouped by their records' ``n_atoms`` (only ``sizes`` when given)."""
+    out: dict[int, list[Path]] = collections.defaultdict(list)
+    for run_dir in run_dirs:
+        n_atoms = int(json.loads((run_dir / "run.json").read_text())["parameters"]["n_atoms"])
+        if not sizes or n_atoms in sizes:
+            out[n_atoms].append(run_dir)
+    return dict(sorted(out.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="the sweep's results/runs directory")
@@ -110,11 +231,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--seed", type=int, default=20261215)
-    ap.add_argument("--l-remove", type=int, default=2,
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
+    ap.add_argument("--l-remove", default=DEFAULT_L_REMOVE,
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
+                         "a degree, a comma list, or 'auto' (%s); of several, the one whose surrogates match the "
+                         "seed scatter best at each size" % ",".join(map(str, L_REMOVE_CANDIDATES)))
     ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
                     help="fit mode of the radii (kappamap.fit.floating)")
     args = ap.parse_args(argv)
+    candidates = parse_l_remove(args.l_remove)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
     block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
@@ -122,83 +246,47 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_runs:
         run_dirs = run_dirs[:: max(1, len(run_dirs) // args.max_runs)][: args.max_runs]
     wx = DEFAULT_WALL_EXCLUSION
-    fits_by_n: dict = collections.defaultdict(list)
-    check_by_n: dict = collections.defaultdict(lambda: collections.defaultdict(
-        lambda: {"seed_means": [], "sur_var": [], "sur_var_plain": [], "model_var": []}))
-    for n_run, run_dir in enumerate(run_dirs):
-        if args.n_atoms and int(json.loads((run_dir / "run.json").read_text())["parameters"]["n_atoms"]) not in args.n_atoms:
-            continue
-        record, rd = load_run(run_dir)
-        r_out = float(record["derived"]["r_out"])
-        point = point_of(record)
-        n_atoms = int(record["parameters"]["n_atoms"])
-        fits, check = fits_by_n[n_atoms], check_by_n[n_atoms]
-        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
-        keep = rd.r <= r_out - wx
-        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
-        check[point]["seed_means"].append(shell_means(rd, edges, keep))
-        # the error model's variance of this run: both scatters are measured in its units
-        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
-        check[point]["model_var"].append(np.diag(real["d_r_cov"].to_numpy()))
-        # shell-mean variance of the surrogates of this run (classical truth, no fit)
-        truth0 = classical_truth(amp, r_out)
-        for key, factor in (("sur_var", SPECTRAL_CORRECTION), ("sur_var_plain", None)):
-            m = np.array([shell_means(surrogate(rd, residual, truth0, edges, r_out, rng,
-                                                shell_mean_factor=factor, radial_block=block), edges, keep)
-                          for _ in range(args.check_per_run)])
-            check[point][key].append(np.var(m, axis=0, ddof=1))
-        d0 = amp * float(classical_basis(rd.r_in, r_out))
-        truths = [("classical", 0.0, truth0)] + [
-            (f"kappa={k:g}", k, screened_truth(k, d0, rd.r_in, r_out)) for k in KAPPAS]
-        for name, kappa, truth in truths:
-            for _ in range(args.per_run):
-                sur = surrogate(rd, residual, truth, edges, r_out, rng, radial_block=block)
-                ds = profile_from_radial(sur, r_out, slab_half_width=None, wall_exclusion=wx)
-                fr = fit_dataset(ds, radii=args.radii)
-                fits.append({"point": point_label(point), "run": str(run_dir.relative_to(args.runs)), "truth": name,
-                             "kappa_true": kappa, "response": fr.response, "delta_bic": fr.delta_bic,
-                             "kappa": fr.kappa, "kappa2": fr.kappa2, "kappa_lo": fr.kappa_lo,
-                             "kappa_hi": fr.kappa_hi, "kappa_at_bound": bool(fr.kappa_at_bound),
-                             "snr": fr.snr, "chi2_red_classical": fr.chi2_red_classical,
-                             "p_classical": fr.p_classical})
-        if n_run % 10 == 0:
-            print(f"{n_run + 1}/{len(run_dirs)} runs, {time.time() - t0:.0f} s", flush=True)
-    for n_atoms in sorted(fits_by_n):
-        summarise(args, n_atoms, fits_by_n[n_atoms], check_by_n[n_atoms], block, wx, t0)
+    for n_atoms, dirs in runs_by_size(run_dirs, args.n_atoms).items():
+        runs, choice = prepare_size(dirs, candidates, args.check_per_run, args.seed, block, wx)
+        print(f"N={n_atoms}: {len(runs)} runs loaded; median surrogate / seed variance by l_remove "
+              f"{ {l: round(v, 2) for l, v in choice['median_surrogate_over_seed'].items()} }: "
+              f"l_remove = {choice['l_remove']} ({time.time() - t0:.0f} s)", flush=True)
+        fits = []
+        for n_run, run in enumerate(runs):
+            rd, r_out, residual, amp = run["rd"], run["r_out"], run["residual"], run["amp"]
+            d0 = amp * float(classical_basis(rd.r_in, r_out))
+            truths = [("classical", 0.0, classical_truth(amp, r_out))] + [
+                (f"kappa={k:g}", k, screened_truth(k, d0, rd.r_in, r_out)) for k in KAPPAS]
+            for name, kappa, truth in truths:
+                for _ in range(args.per_run):
+                    sur = surrogate(rd, residual, truth, run["edges"], r_out, rng, radial_block=block)
+                    ds = profile_from_radial(sur, r_out, slab_half_width=None, wall_exclusion=wx)
+                    fr = fit_dataset(ds, radii=args.radii)
+                    fits.append({"point": point_label(run["point"]), "run": str(run["dir"].relative_to(args.runs)),
+                                 "truth": name, "kappa_true": kappa, "response": fr.response,
+                                 "delta_bic": fr.delta_bic, "kappa": fr.kappa, "kappa2": fr.kappa2,
+                                 "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
+                                 "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr,
+                                 "chi2_red_classical": fr.chi2_red_classical, "p_classical": fr.p_classical})
+            if n_run % 10 == 0:
+                print(f"N={n_atoms}: {n_run + 1}/{len(runs)} runs fitted, {time.time() - t0:.0f} s", flush=True)
+        summarise(args, n_atoms, fits, runs, choice, block, wx, t0)
     return 0
 
 
-def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: float, t0: float) -> None:
+def summarise(args, n_atoms: int, fits: list[dict], runs: list[dict], choice: dict, block, wx: float,
+              t0: float) -> None:
     """Rates, threshold scan and the surrogate check of one system size; writes its results file."""
-    # 1. surrogate shell-mean variance vs seed variance, both over the error model's variance:
-    #    seed: sum_p S_pk / v_pk / sum_p (n_p - 1); surrogate: mean over runs of var_sur / v
-    n_sh = min(len(v) for c in check.values() for v in c["seed_means"])
-    seed_num = np.zeros(n_sh)
-    seed_dof = np.zeros(n_sh)
-    sur = {"sur_var": [], "sur_var_plain": []}
-    for c in check.values():
-        sm = np.array([v[:n_sh] for v in c["seed_means"]])
-        mv = np.array([v[:n_sh] for v in c["model_var"]])
-        if len(sm) < 2:
-            continue
-        vbar = np.nanmean(mv, axis=0)
-        ok = np.isfinite(vbar) & np.all(np.isfinite(sm), axis=0)
-        seed_num[ok] += (np.sum((sm - sm.mean(0)) ** 2, axis=0) / vbar)[ok]
-        seed_dof[ok] += len(sm) - 1
-        for key in sur:
-            sur[key].append(np.where(ok, np.array([v[:n_sh] for v in c[key]]).mean(0) / vbar, np.nan))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        seed_rel = np.where(seed_dof > 0, seed_num / seed_dof, np.nan)
-        surrogate_check = {
-            "seed_variance_over_model": seed_rel.tolist(),
-            "surrogate_variance_over_model": np.nanmean(sur["sur_var"], axis=0).tolist(),
-            "surrogate_plain_flips_variance_over_model": np.nanmean(sur["sur_var_plain"], axis=0).tolist(),
-            "seed_dof": seed_dof.tolist(),
-        }
-        surrogate_check["surrogate_over_seed"] = (np.array(surrogate_check["surrogate_variance_over_model"])
-                                                  / seed_rel).tolist()
-        surrogate_check["surrogate_plain_flips_over_seed"] = (
-            np.array(surrogate_check["surrogate_plain_flips_variance_over_model"]) / seed_rel).tolist()
+    # 1. surrogate shell-mean variance vs seed variance, both over the error model's variance
+    plain, scaled = variance_check(runs, "sur_var_plain"), variance_check(runs, "sur_var")
+    surrogate_check = {
+        "seed_variance_over_model": plain["seed_variance_over_model"],
+        "surrogate_variance_over_model": scaled["surrogate_variance_over_model"],
+        "surrogate_plain_flips_variance_over_model": plain["surrogate_variance_over_model"],
+        "seed_dof": plain["seed_dof"],
+        "surrogate_over_seed": scaled["surrogate_over_seed"],
+        "surrogate_plain_flips_over_seed": plain["surrogate_over_seed"],
+    }
 
     # 2. rates
     by_truth = collections.defaultdict(list)
@@ -241,12 +329,13 @@ def summarise(args, n_atoms: int, fits: list[dict], check: dict, block, wx: floa
         "wall_exclusion": wx,
         "n_atoms": n_atoms,
         "radii": args.radii,
-        "runs": sum(len(c["seed_means"]) for c in check.values()),
-        "points": sorted(point_label(p) for p in check),
-        "seeds_per_point": sorted({len(c["seed_means"]) for c in check.values()}),
+        "runs": len(runs),
+        "points": sorted({point_label(run["point"]) for run in runs}),
+        "seeds_per_point": sorted(collections.Counter(run["point"] for run in runs).values()),
         "surrogates_per_run_and_truth": args.per_run,
         "sectors": "12 icosahedral cones, randomly rotated per surrogate",
-        "l_remove": args.l_remove,
+        "l_remove": choice["l_remove"],
+        "l_remove_choice": choice,
         "surrogate_vs_seed_variance": surrogate_check,
         "rates": rates,
         "threshold_scan": scan,

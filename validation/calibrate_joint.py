@@ -33,7 +33,7 @@ from kappamap.fit import fit_joint, profile_input
 from kappamap.fit.classify import DELTA_BIC_ANOMALOUS
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import KAPPAS, THRESHOLDS, binomial, load_run  # noqa: E402
@@ -59,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--no-shell-scatter", action="store_true",
                     help="joint fits without the seeds' between-seed variance of each shell")
+    ap.add_argument("--l-remove", type=int, default=DEFAULT_L_REMOVE,
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -70,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         record, rd = load_run(run_dir)
         r_out = float(record["derived"]["r_out"])
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
-        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
         by_n[int(record["parameters"]["n_atoms"])][point_of(record)].append((rd, residual, amp, r_out, edges))
     for n_atoms, points in sorted(by_n.items()):
         single = sorted(point_label(k) for k, v in points.items() if len(v) < 2)
@@ -133,6 +135,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
     out = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
            "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "n_atoms": n_atoms, "points": len(points),
            "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
+           "l_remove": args.l_remove,
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
            "fit_options": fit_options(args),
            "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}

@@ -45,7 +45,7 @@ import numpy as np
 from kappamap.fit import fit_dataset, fit_joint, profile_input
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_L_REMOVE, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import KAPPAS, binomial, load_run, shell_means  # noqa: E402
@@ -172,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="joint fits with (1) or without (0) the seeds' between-seed variance of each shell")
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
+    ap.add_argument("--l-remove", type=int, default=DEFAULT_L_REMOVE,
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
     args = ap.parse_args(argv)
     global FIT_OPTIONS
     FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
@@ -191,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         keep = rd.r <= r_out - wx
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
         fr = fit_dataset(real, **FIT_OPTIONS)
-        residual, amp = clean_residual(rd, r_out, edges, r_min=rd.r_in)
+        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
         bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
         runs.append({"dir": run_dir, "record": record, "seed": record["parameters"]["seed"], "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
                      "real": real, "amp_gls": fr.amplitude_classical, "residual": residual, "amp": amp, "bc": bc,
@@ -369,6 +371,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
 
     out = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "l_remove": args.l_remove,
         "seed_scatter_per_seed": per_seed_out,
         "seed_scatter_share_along_dilation": dilation_share,
         "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),

@@ -40,7 +40,11 @@ from kappamap.profile import RadialDisplacement
 from kappamap.shellnoise import real_harmonics, variance_factor
 
 __all__ = ["SECTOR_DIRECTIONS", "sector_index", "classical_amplitude", "clean_residual", "surrogate",
-           "DEFAULT_RADIAL_BLOCK"]
+           "DEFAULT_RADIAL_BLOCK", "DEFAULT_L_REMOVE"]
+
+#: highest spherical-harmonic degree removed from the residual per shell before the flips
+#: (see :func:`clean_residual` and docs/error-model.md).
+DEFAULT_L_REMOVE = 2
 
 #: shells per radial block of independent sign flips (see :func:`surrogate` and docs/error-model.md).
 DEFAULT_RADIAL_BLOCK: int | None = None
@@ -90,7 +94,7 @@ def classical_amplitude(r: NDArray[np.float64], d_r: NDArray[np.float64], r_out:
 
 
 def clean_residual(rd: RadialDisplacement, r_out: float, edges: NDArray[np.float64],
-                   l_remove: int = 2, r_min: float = 0.0) -> tuple[NDArray[np.float64], float]:
+                   l_remove: int = DEFAULT_L_REMOVE, r_min: float = 0.0) -> tuple[NDArray[np.float64], float]:
     """The run's residual about its classical fit, without the ``1 <= l <= l_remove`` patterns per shell.
 
     Parameters
