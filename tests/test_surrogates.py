@@ -84,3 +84,39 @@ def test_false_anomalous_rate_and_coverage_on_real_noise(tiny_run):
     assert anomalous <= 5, f"{anomalous} of {n} classical surrogates called anomalous"
     assert fitted >= 25
     assert 0.43 <= covered / fitted <= 0.9, f"coverage {covered}/{fitted}"
+
+
+def test_cleaning_degree_removes_an_l3_pattern_and_keeps_the_shell_means(tiny_run):
+    """``l_remove = 3`` removes an added degree-3 pattern that ``l_remove = 2`` keeps; l = 0 is never touched."""
+    import dataclasses
+
+    from kappamap.shellnoise import real_harmonics
+
+    record, pack_dir, out = tiny_run
+    rd = radial_displacement(pack_dir / "state.dump", out / "state.dump")
+    r_out = float(record["derived"]["r_out"])
+    edges = SHELL_WIDTH * np.arange(math.ceil(r_out / SHELL_WIDTH) + 1)
+    unit = rd.rel_before / rd.r[:, None]
+    scale = float(np.nanstd(rd.d_r))
+    pattern = scale * real_harmonics(unit, 3)[:, 9 + 2]  # Y_3,-1: orthogonal to every l <= 2 pattern
+    patterned = dataclasses.replace(rd, d_r=rd.d_r + pattern)
+    base2, _ = clean_residual(rd, r_out, edges, l_remove=2, r_min=rd.r_in)
+    base3, _ = clean_residual(rd, r_out, edges, l_remove=3, r_min=rd.r_in)
+    with2, _ = clean_residual(patterned, r_out, edges, l_remove=2, r_min=rd.r_in)
+    with3, _ = clean_residual(patterned, r_out, edges, l_remove=3, r_min=rd.r_in)
+    shells = np.searchsorted(edges, rd.r, side="right") - 1
+    # only shells with enough particles for the degree-3 fit (16 coefficients and a slope) are cleaned
+    cleaned = np.isin(shells, [k for k in range(len(edges) - 1) if np.count_nonzero(shells == k) >= 3 * 17])
+    assert cleaned.sum() > len(rd.r) // 2
+    size = np.sqrt(np.mean(pattern[cleaned] ** 2))
+    kept2 = np.sqrt(np.mean((with2 - base2)[cleaned] ** 2)) / size
+    kept3 = np.sqrt(np.mean((with3 - base3)[cleaned] ** 2)) / size
+    assert kept2 > 0.8, f"l_remove = 2 removed {1 - kept2:.0%} of a degree-3 pattern"
+    assert kept3 < 0.1, f"l_remove = 3 kept {kept3:.0%} of a degree-3 pattern"
+    # the l = 0 part (the run's shell-mean noise) is kept: removing the sampled l >= 1 patterns moves a
+    # shell's mean by less than its independent-particle standard error
+    for k in np.unique(shells[cleaned]):
+        sel = shells == k
+        sem = np.std(base2[sel], ddof=1) / math.sqrt(sel.sum())
+        assert abs(np.mean(base3[sel]) - np.mean(base2[sel])) < sem
+        assert abs(np.mean(with3[sel]) - np.mean(base3[sel])) < sem

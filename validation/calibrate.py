@@ -149,6 +149,18 @@ def match_score(over_seed: list[float]) -> float:
     return float(np.median(v)) if len(v) else math.nan
 
 
+def choose_l_remove(scores: dict[int, float]) -> int:
+    """The cleaning degree whose surrogate / seed variance ratio is closest to 1 on a log scale.
+
+    ``scores`` maps each candidate degree to its :func:`match_score`; a single candidate,
+    or none with a finite score, gives the first candidate.
+    """
+    finite = [l for l, v in scores.items() if math.isfinite(v) and v > 0]
+    if len(scores) == 1 or not finite:
+        return next(iter(scores))
+    return min(finite, key=lambda l: abs(math.log(scores[l])))
+
+
 def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int, seed: int,
                  block, wx: float, scaled_check: bool = True) -> tuple[list[dict], dict]:
     """Load the runs of one size and choose the surrogates' cleaning degree from the seeds.
@@ -193,8 +205,7 @@ def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int
                 run[f"{key}_{l_remove}"] = np.var(m, axis=0, ddof=1)
         checks[l_remove] = variance_check(runs, f"sur_var_plain_{l_remove}")
     scores = {l: match_score(c["surrogate_over_seed"]) for l, c in checks.items()}
-    finite = [l for l in candidates if math.isfinite(scores[l])]
-    chosen = candidates[0] if len(candidates) == 1 or not finite else min(finite, key=lambda l: abs(math.log(scores[l])))
+    chosen = choose_l_remove(scores)
     for run in runs:
         run["residual"] = run["residuals"][chosen]
         run["sur_var_plain"] = run[f"sur_var_plain_{chosen}"]

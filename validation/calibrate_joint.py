@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import sys
 import time
@@ -33,11 +32,12 @@ from kappamap.fit import fit_joint, profile_input
 from kappamap.fit.classify import DELTA_BIC_ANOMALOUS
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from calibrate import KAPPAS, THRESHOLDS, binomial, load_run  # noqa: E402
-from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
+from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, THRESHOLDS, binomial, parse_l_remove,  # noqa: E402
+                       prepare_size, runs_by_size)
+from common import find_runs, git_commit, point_label, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -59,22 +59,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--no-shell-scatter", action="store_true",
                     help="joint fits without the seeds' between-seed variance of each shell")
-    ap.add_argument("--l-remove", type=int, default=DEFAULT_L_REMOVE,
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
+    ap.add_argument("--l-remove", default=DEFAULT_L_REMOVE,
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
+                         "a degree, a comma list, or 'auto' (%s); of several, the one whose surrogates match the "
+                         "seed scatter best at each size (calibrate.prepare_size)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
+    ap.add_argument("--check-per-run", type=int, default=8,
+                    help="surrogates per run for choosing the cleaning degree among several (no fit)")
     args = ap.parse_args(argv)
+    candidates = parse_l_remove(args.l_remove)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
     block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
-    by_n: dict = collections.defaultdict(lambda: collections.defaultdict(list))
-    for run_dir in find_runs(args.runs):
-        if args.n_atoms and int(json.loads((run_dir / "run.json").read_text())["parameters"]["n_atoms"]) not in args.n_atoms:
-            continue
-        record, rd = load_run(run_dir)
-        r_out = float(record["derived"]["r_out"])
-        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
-        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
-        by_n[int(record["parameters"]["n_atoms"])][point_of(record)].append((rd, residual, amp, r_out, edges))
-    for n_atoms, points in sorted(by_n.items()):
+    for n_atoms, dirs in runs_by_size(find_runs(args.runs), args.n_atoms).items():
+        runs, choice = prepare_size(dirs, candidates, args.check_per_run, args.seed, block, DEFAULT_WALL_EXCLUSION,
+                                    scaled_check=False)
+        points: dict = collections.defaultdict(list)
+        for run in runs:
+            points[run["point"]].append((run["rd"], run["residual"], run["amp"], run["r_out"], run["edges"]))
+        print(f"N={n_atoms}: median surrogate / seed variance by l_remove "
+              f"{ {l: round(v, 2) for l, v in choice['median_surrogate_over_seed'].items()} }: "
+              f"l_remove = {choice['l_remove']}", flush=True)
         single = sorted(point_label(k) for k, v in points.items() if len(v) < 2)
         points = {k: v for k, v in points.items() if len(v) >= 2}  # a joint fit needs two seeds
         if single:
@@ -83,11 +87,12 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"N={n_atoms}: {sum(map(len, points.values()))} runs in {len(points)} points loaded, "
               f"{time.time() - t0:.0f} s", flush=True)
-        calibrate_size(args, n_atoms, points, block, rng, t0)
+        calibrate_size(args, n_atoms, points, block, rng, t0, choice)
     return 0
 
 
-def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Generator, t0: float) -> None:
+def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Generator, t0: float,
+                   choice: dict) -> None:
     """Joint-fit calibration of one system size; writes its results file."""
     fits = []
     for n_point, (key, seeds) in enumerate(sorted(points.items())):
@@ -135,7 +140,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
     out = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
            "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "n_atoms": n_atoms, "points": len(points),
            "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
-           "l_remove": args.l_remove,
+           "l_remove": choice["l_remove"], "l_remove_choice": choice,
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
            "fit_options": fit_options(args),
            "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}
