@@ -18,7 +18,7 @@ departing from the error model.
 
 Run (writes validation/results/gaussian_nulls.json, all sizes in one file):
 
-    .venv/bin/python validation/gaussian_nulls.py --runs RUNS_DIR [--draws 100]
+    .venv/bin/python validation/gaussian_nulls.py --runs RUNS_DIR [RUNS_DIR ...] [--draws 100]
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def null_profiles(ds: xr.Dataset, kappas: tuple[float, ...], draws: int,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=Path, required=True, help="a folder searched for profile.nc files")
+    ap.add_argument("--runs", type=Path, nargs="+", required=True, help="folders searched for profile.nc files")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "gaussian_nulls.json")
     ap.add_argument("--draws", type=int, default=100, help="nulls per run and truth")
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     fits: dict = collections.defaultdict(lambda: collections.defaultdict(list))
     shells: dict = collections.defaultdict(list)
-    for path in sorted(args.runs.rglob("profile.nc")):
+    for path in sorted(p for root in args.runs for p in root.rglob("profile.nc")):
         with xr.open_dataset(path) as head:
             n_atoms = int(head.attrs.get("n_atoms", -1))
         if args.n_atoms and n_atoms not in args.n_atoms:
