@@ -16,12 +16,16 @@ the GLS fit.  Measured:
 * the detection power (fraction "anomalous") against kappa, and its
   dependence on the delta_bic threshold, from which a threshold is proposed.
 
+The surrogates' cleaning degree (``--l-remove``; ``auto``: the degree among 2, 3, 4
+whose surrogates' shell-mean variance matches the seed scatter best at each size,
+:func:`prepare_size`) is chosen before any fit and recorded in the results file.
+
 Runs are found anywhere under RUNS_DIR (a ``run.json`` record beside its final
 dump) and grouped by their records' coordinates, never by path names; every
 system size N gets its own results file.  Run (writes
 validation/results/calibration_n<N>.json):
 
-    .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3] [--radial-block 3|none]
+    .venv/bin/python validation/calibrate.py --runs RUNS_DIR [--per-run 3] [--l-remove auto] [--radial-block 3|none]
 
 With ``--radii floating`` the surrogates are fitted in the floating-radii mode
 (the nulls are the same: classical truth vanishing at the wall);

@@ -295,7 +295,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                     tags = dict(point=point_label(r["point"]), inflation=r["inflation"], fold=r["fold"])
                     sur_fits[str(block)].append(fit_row(fit_dataset(ds, **FIT_OPTIONS), kappa, **tags))
                     # the same surrogate with the error model of the real run whose noise it carries: its own
-                    # estimate comes from the cleaned residual (l = 1, 2 removed), whose smaller per-particle
+                    # estimate comes from the cleaned residual (its low-l patterns removed), whose smaller per-particle
                     # scatter the error model's correction was not calibrated on
                     if block == blocks[0] and kappa == 0:
                         stated_ratio.append(ds["d_r_sem"].to_numpy() ** 2 / r["real"]["d_r_sem"].to_numpy() ** 2)

@@ -6,10 +6,14 @@ replaces its signal by a known radial profile:
 1. **Noise.** The run's radial displacements minus its classical fit
    (amplitude by least squares on the particles, the model of
    :func:`kappamap.models.classical_basis`).
-2. **Clean.** On every shell the ``l = 1, 2`` spherical-harmonic patterns of
-   that residual are removed by least squares (with a radial slope column).
-   They are the packing's system-scale translation and shape response; a sign
-   flip would turn them into spurious isotropic noise.
+2. **Clean.** On every shell the ``1 <= l <= l_remove`` spherical-harmonic
+   patterns of that residual are removed by least squares (with a radial slope
+   column; ``l_remove`` 2 by default).  They are the packing's system-scale
+   translation and shape response; a sign flip would turn them into spurious
+   isotropic noise.  In larger packings more of the residual's power sits in
+   coherent low-l patterns: at N = 42876 the ``l = 3`` ones must go too for the
+   surrogates to match the seed scatter (validation/calibrate.py ``--l-remove
+   auto`` chooses the degree per size from the seeds; docs/error-model.md).
 3. **Flip.** The residual's sign is flipped at random per angular sector. The
    sectors are the 12 Voronoi cones of the vertices of an icosahedron (equal
    solid angle, 1.05 sr each), randomly rotated for every surrogate; a cone
