@@ -42,8 +42,8 @@ __all__ = [
 ]
 
 #: delta_bic above which kappa2 != 0 is strongly preferred.  Calibrated on real-noise nulls
-#: (validation/calibrate.py, docs/error-model.md): on 288 classical surrogates of the 96 real
-#: N = 4000 runs, 8 gives 1.4 +- 0.7 % false "anomalous" (6, Kass & Raftery's "strong": 2.4 +- 0.9 %).
+#: (validation/calibrate.py, docs/error-model.md): on 1152 classical surrogates of the 96 real
+#: N = 4000 runs, 8 gives 1.6 +- 0.4 % false "anomalous" (6, Kass & Raftery's "strong": 2.6 +- 0.5 %).
 DELTA_BIC_ANOMALOUS = 8.0
 #: delta_bic below which screening is "not worth more than a bare mention" (Kass & Raftery 1995).
 DELTA_BIC_QUASI_ELASTIC = 2.0

@@ -29,7 +29,7 @@ Parameters and ranges
 * The "anomalous" threshold is :data:`DELTA_BIC_ANOMALOUS_FLOATING` = 12
   unless the caller gives a rule or ``delta_bic_anomalous``: on real-noise
   nulls the floating mode at 8 calls 2.8 +- 1.0 % of classical truths
-  anomalous, at 12 1.4 +- 0.7 % (the physical rule's rate at 8).
+  anomalous, at 12 1.4 +- 0.7 % (at most the physical rule's 1.6 +- 0.4 % at 8).
 
 Method
 ------
@@ -77,9 +77,9 @@ R_OUT_GRID_POINTS = 41
 #: profiled chi2 evaluations up to this many kappa2 values refine r_out exactly (else: grid parabola).
 EXACT_PROFILE_MAX = 32
 #: delta_bic threshold of "anomalous" in the floating mode, unless a rule is given.  Calibrated
-#: on the same 288 real-noise classical surrogates as the physical rule
+#: on 288 real-noise classical surrogates of the runs the physical rule was calibrated on
 #: (validation/results/calibration_floating.json): 12 gives 1.4 +- 0.7 % false "anomalous",
-#: the physical rule's rate at its threshold 8; 8 would give 2.8 +- 1.0 % here.
+#: at most the physical rule's rate at its threshold 8 (1.6 +- 0.4 %); 8 would give 2.8 +- 1.0 % here.
 DELTA_BIC_ANOMALOUS_FLOATING = 12.0
 #: smallest fitted r_in [lj length].
 R_IN_FLOAT_MIN = 0.05
