@@ -49,7 +49,7 @@ from kappamap.fit import fit_dataset
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
 from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
-from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
@@ -246,9 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--seed", type=int, default=20261215)
-    ap.add_argument("--l-remove", default=DEFAULT_L_REMOVE,
+    ap.add_argument("--l-remove", default="auto",
                     help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
-                         "a degree, a comma list, or 'auto' (%s); of several, the one whose surrogates match the "
+                         "a degree, a comma list, or 'auto' (%s, the default); of several, the one whose surrogates match the "
                          "seed scatter best at each size" % ",".join(map(str, L_REMOVE_CANDIDATES)))
     ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
                     help="fit mode of the radii (kappamap.fit.floating)")

@@ -14,7 +14,10 @@ Runs are found anywhere under RUNS_DIR and grouped by their records'
 coordinates (never by path names); every system size N gets its own results
 file.  Run (writes validation/results/calibration_joint_n<N>.json):
 
-    .venv/bin/python validation/calibrate_joint.py --runs RUNS_DIR [--replicas 8] [--radial-block 3|none]
+    .venv/bin/python validation/calibrate_joint.py --runs RUNS_DIR [--replicas 8] [--l-remove auto] [--radial-block 3|none]
+
+The surrogates' cleaning degree is chosen as in ``calibrate.py`` (``--l-remove auto``:
+the degree whose surrogates match the seed scatter at each size) and recorded.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from kappamap.fit import fit_joint, profile_input
 from kappamap.fit.classify import DELTA_BIC_ANOMALOUS
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import DEFAULT_L_REMOVE, DEFAULT_RADIAL_BLOCK, classical_truth, screened_truth, surrogate
+from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, THRESHOLDS, binomial, parse_l_remove,  # noqa: E402
@@ -59,9 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--no-shell-scatter", action="store_true",
                     help="joint fits without the seeds' between-seed variance of each shell")
-    ap.add_argument("--l-remove", default=DEFAULT_L_REMOVE,
+    ap.add_argument("--l-remove", default="auto",
                     help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
-                         "a degree, a comma list, or 'auto' (%s); of several, the one whose surrogates match the "
+                         "a degree, a comma list, or 'auto' (%s, the default); of several, the one whose surrogates match the "
                          "seed scatter best at each size (calibrate.prepare_size)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
     ap.add_argument("--check-per-run", type=int, default=8,
                     help="surrogates per run for choosing the cleaning degree among several (no fit)")
