@@ -13,8 +13,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def git_commit() -> str:
-    """The repository's HEAD, with ``+dirty`` when tracked files differ from it."""
+def _head() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
                              check=True).stdout.strip()
@@ -23,6 +22,16 @@ def git_commit() -> str:
         return out + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+#: read when a script starts (imports this module): the code that runs is the code of that commit,
+#: even if the repository moves on while a long validation runs
+_HEAD_AT_START = _head()
+
+
+def git_commit() -> str:
+    """The repository's HEAD when the script started, with ``+dirty`` when tracked files differed from it."""
+    return _HEAD_AT_START
 
 
 def clean(o: Any) -> Any:
