@@ -165,41 +165,30 @@ def choose_l_remove(scores: dict[int, float]) -> int:
     return min(finite, key=lambda l: abs(math.log(scores[l])))
 
 
-def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int, seed: int,
-                 block, wx: float, scaled_check: bool = True) -> tuple[list[dict], dict]:
-    """Load the runs of one size and choose the surrogates' cleaning degree from the seeds.
+def choose_cleaning(runs: list[dict], candidates: tuple[int, ...], n_check: int, seed: int, block,
+                    scaled_check: bool = True) -> dict:
+    """Choose the surrogates' cleaning degree of one size from its seeds (in place on ``runs``).
 
     Each run's residual is cleaned of its ``1 <= l <= l_remove`` patterns for every
     candidate degree, and ``n_check`` plain-flip surrogates per run (classical truth, no
     fit) give the surrogates' shell-mean variance, compared with the seed-to-seed variance
     of the same points (:func:`variance_check`).  The degree whose median ratio over the
-    shells (:func:`match_score`) is closest to 1 on a log scale is chosen: the surrogates
-    then carry the real runs' noise at the seeds' level, with the shape of each run's own
-    residual.  One candidate is used as given.
+    shells (:func:`match_score`) is closest to 1 on a log scale is chosen
+    (:func:`choose_l_remove`): the surrogates then carry the real runs' noise at the
+    seeds' level, with the shape of each run's own residual.  One candidate is used as given.
 
-    Returns the prepared runs (dicts with ``record``, ``rd``, ``r_out``, ``edges``,
-    ``keep``, ``point``, ``amp``, ``residual`` of the chosen degree, ``seed_means``,
-    ``model_var`` and the check's variances) and the choice (``l_remove``, the candidates'
-    scores and checks).
+    ``runs`` are dicts with ``rd``, ``r_out``, ``edges``, ``keep``, ``point``, ``n_atoms``,
+    ``seed_means`` and ``model_var``; each gets ``amp``, ``residual`` of the chosen degree
+    and the check's variances ``sur_var_plain`` (and ``sur_var``, the scaled variant, with
+    ``scaled_check``).  Returns the choice (``l_remove``, the candidates' scores and checks).
     """
-    runs = []
-    for run_dir in run_dirs:
-        record, rd = load_run(run_dir)
-        r_out = float(record["derived"]["r_out"])
-        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
-        keep = rd.r <= r_out - wx
-        # the error model's variance of this run: both scatters are measured in its units
-        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
-        runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
-                     "point": point_of(record), "seed_means": shell_means(rd, edges, keep),
-                     "model_var": np.diag(real["d_r_cov"].to_numpy()), "residuals": {}})
-    n_atoms = int(runs[0]["record"]["parameters"]["n_atoms"])
-    checks = {}
+    n_atoms = int(runs[0]["n_atoms"])
+    checks, residuals = {}, {}
     for l_remove in candidates:
         rng = np.random.default_rng([seed, n_atoms, l_remove])  # the same draws whatever the other candidates
-        for run in runs:
+        for i, run in enumerate(runs):
             residual, amp = clean_residual(run["rd"], run["r_out"], run["edges"], l_remove=l_remove, r_min=run["rd"].r_in)
-            run["residuals"][l_remove], run["amp"] = residual, amp
+            residuals[l_remove, i], run["amp"] = residual, amp
             truth0 = classical_truth(amp, run["r_out"])
             factors = (("sur_var_plain", None), ("sur_var", SPECTRAL_CORRECTION)) if scaled_check else (("sur_var_plain", None),)
             for key, factor in factors:
@@ -210,17 +199,37 @@ def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int
         checks[l_remove] = variance_check(runs, f"sur_var_plain_{l_remove}")
     scores = {l: match_score(c["surrogate_over_seed"]) for l, c in checks.items()}
     chosen = choose_l_remove(scores)
-    for run in runs:
-        run["residual"] = run["residuals"][chosen]
+    for i, run in enumerate(runs):
+        run["residual"] = residuals[chosen, i]
         run["sur_var_plain"] = run[f"sur_var_plain_{chosen}"]
         run["sur_var"] = run.get(f"sur_var_{chosen}")
-        del run["residuals"]
-    choice = {"l_remove": chosen, "candidates": list(candidates),
-              "median_surrogate_over_seed": {str(l): scores[l] for l in candidates},
-              "surrogate_over_seed_by_l_remove": {str(l): checks[l]["surrogate_over_seed"] for l in candidates},
-              "rule": "the candidate whose median surrogate / seed shell-mean variance (shells from 1 lj length "
-                      "out) is closest to 1 on a log scale"}
-    return runs, choice
+    return {"l_remove": chosen, "candidates": list(candidates),
+            "median_surrogate_over_seed": {str(l): scores[l] for l in candidates},
+            "surrogate_over_seed_by_l_remove": {str(l): checks[l]["surrogate_over_seed"] for l in candidates},
+            "rule": "the candidate whose median surrogate / seed shell-mean variance (shells from 1 lj length "
+                    "out) is closest to 1 on a log scale"}
+
+
+def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int, seed: int,
+                 block, wx: float, scaled_check: bool = True) -> tuple[list[dict], dict]:
+    """Load the runs of one size and choose the surrogates' cleaning degree (:func:`choose_cleaning`).
+
+    Returns the prepared runs (dicts with ``dir``, ``record``, ``rd``, ``r_out``, ``edges``,
+    ``keep``, ``point``, ``amp``, ``residual`` of the chosen degree, ``seed_means``,
+    ``model_var`` and the check's variances) and the choice.
+    """
+    runs = []
+    for run_dir in run_dirs:
+        record, rd = load_run(run_dir)
+        r_out = float(record["derived"]["r_out"])
+        edges = np.arange(math.ceil(r_out) + 1, dtype=float)
+        keep = rd.r <= r_out - wx
+        # the error model's variance of this run: both scatters are measured in its units
+        real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
+        runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
+                     "point": point_of(record), "n_atoms": int(record["parameters"]["n_atoms"]),
+                     "seed_means": shell_means(rd, edges, keep), "model_var": np.diag(real["d_r_cov"].to_numpy())})
+    return runs, choose_cleaning(runs, candidates, n_check, seed, block, scaled_check)
 
 
 def runs_by_size(run_dirs: list[Path], sizes: list[int] | None) -> dict[int, list[Path]]:

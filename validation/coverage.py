@@ -24,7 +24,9 @@ The choice of the sign-flip block: the surrogates' inter-shell correlations of
 the shell means are compared with the seeds' (both in units of the error
 model), on fold 0 of the packings (seeds alternating by rank within every
 packing point); the block with the closest lag-1 to lag-3 correlations is
-chosen there, and its coverage is quoted on fold 1 (out of fold).
+chosen there, and its coverage is quoted on fold 1 (out of fold).  The residuals' cleaning
+degree is chosen per size from the seeds as in ``calibrate.py`` (``--l-remove auto``,
+:func:`calibrate.choose_cleaning`) before any surrogate is fitted.
 
 Run (writes validation/results/coverage_n<N>.json, one file per N in the runs):
 
@@ -45,10 +47,11 @@ import numpy as np
 from kappamap.fit import fit_dataset, fit_joint, profile_input
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import DEFAULT_L_REMOVE, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from calibrate import KAPPAS, binomial, load_run, shell_means  # noqa: E402
+from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, binomial, choose_cleaning, load_run,  # noqa: E402
+                       parse_l_remove, shell_means)
 from common import (find_runs, git_commit, packing_folds, point_coordinates, point_label, point_of,  # noqa: E402
                     write_results)
 
@@ -172,9 +175,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="joint fits with (1) or without (0) the seeds' between-seed variance of each shell")
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
-    ap.add_argument("--l-remove", type=int, default=DEFAULT_L_REMOVE,
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips")
+    ap.add_argument("--l-remove", default="auto",
+                    help="highest spherical-harmonic degree removed from the residual per shell before the flips "
+                         "of the surrogate test: a degree, a comma list, or 'auto' (%s, the default); of several, "
+                         "the one whose surrogates match the seed scatter best at each size "
+                         "(calibrate.choose_cleaning)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
     args = ap.parse_args(argv)
+    args.l_remove = parse_l_remove(args.l_remove)
     global FIT_OPTIONS
     FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
     if args.dilation_scatter != "default":
@@ -193,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         keep = rd.r <= r_out - wx
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
         fr = fit_dataset(real, **FIT_OPTIONS)
-        residual, amp = clean_residual(rd, r_out, edges, l_remove=args.l_remove, r_min=rd.r_in)
+        # the residual of the surrogate test is cleaned per size in study(); amp does not depend on the degree
+        residual, amp = clean_residual(rd, r_out, edges, l_remove=min(args.l_remove), r_min=rd.r_in)
         bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
         runs.append({"dir": run_dir, "record": record, "seed": record["parameters"]["seed"], "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
                      "real": real, "amp_gls": fr.amplitude_classical, "residual": residual, "amp": amp, "bc": bc,
@@ -259,6 +267,16 @@ def joint_subset_fits(points: dict, inputs_by_point: dict, size: int, replicas: 
 def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: float) -> dict:
     n_atoms = runs[0]["n_atoms"]
     points = seed_deviations(runs)
+    choice = None
+    if blocks:  # the surrogates' cleaning degree, from the seeds (a single degree is used as given)
+        for r in runs:
+            r["seed_means"] = shell_means(r["rd"], r["edges"], r["keep"])
+            r["model_var"] = r["stated_sd"] ** 2
+        choice = choose_cleaning(runs, args.l_remove, args.check_per_run, args.seed, None,
+                                 scaled_check=False)
+        print(f"N={n_atoms}: median surrogate / seed variance by l_remove "
+              f"{ {l: round(v, 2) for l, v in choice['median_surrogate_over_seed'].items()} }: "
+              f"l_remove = {choice['l_remove']}", flush=True)
     # 1. inter-shell correlation of the shell means: seeds against surrogates, per fold
     corr = {"seed": {}, "surrogates": {}}
     for fold in (0, 1):
@@ -371,7 +389,8 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
 
     out = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
-        "l_remove": args.l_remove,
+        "l_remove": choice["l_remove"] if choice else "none (no surrogates)",
+        "l_remove_choice": choice,
         "seed_scatter_per_seed": per_seed_out,
         "seed_scatter_share_along_dilation": dilation_share,
         "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
