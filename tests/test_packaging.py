@@ -1,4 +1,4 @@
-"""The package works when installed without -e: its LAMMPS templates and schemas are package data."""
+"""The package works when installed without -e: its LAMMPS templates, schemas and calibration are package data."""
 
 from __future__ import annotations
 
@@ -22,11 +22,13 @@ def test_the_wheel_carries_templates_and_schemas_and_runs_from_an_unpacked_copy(
     assert templates and schemas
     assert {f"kappamap/templates/{t}" for t in templates} <= names
     assert {f"kappamap/schemas/{s}" for s in schemas} <= names
+    assert "kappamap/data/calibration.json" in names
     # the unpacked wheel, not the source tree, resolves its own data files
     probe = ("import kappamap.config as c, kappamap.sweep as s, kappamap.simulate as m;"
              "print(c.SCHEMA.is_file(), s.EXTRA_POINTS_SCHEMA.is_file(), (m.TEMPLATES / 'pack.in').is_file(),"
-             " c.SCHEMA)")
+             " c.SCHEMA); import kappamap.report as r; print('Calibration on nulls' in r.CLASSIFICATION_RULE)")
     out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}).stdout.split()
     assert out[:3] == ["True", "True", "True"], out
     assert str(tmp_path / "site") in out[3]
+    assert out[4] == "True", out

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import os
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +36,54 @@ def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
         f">= {p_accept_classical:g} with the same error scale); undetermined otherwise, or when the signal is "
         f"below {min_signal_snr:g} sigma, or too few shells are usable. Errors are scaled up by sqrt(chi2/dof) "
         f"of the screened fit when that exceeds 1. kappa intervals are profile-likelihood (Delta chi2 = 1) "
-        f"intervals, asymmetric near kappa = 0. Calibration of a single run at N = 4000 on real-noise "
-        f"surrogates (docs/error-model.md): with delta_bic > 8, 1.4 +- 0.7 % of classical truths are called "
-        f"anomalous and 52, 87 and 93 % of screened truths with kappa = 0.3, 0.5 and 0.8 per lj length are "
-        f"detected; the kappa interval covers the truth in 53-58 % of surrogates, below its nominal 68 %. "
-        f"The joint fit of a point's 8 seeds (validation/calibrate_joint.py, 384 nulls): 1.6 +- 0.6 % false "
-        f"anomalous, power 97-100 % at kappa >= 0.3 per lj length, interval coverage 47-62 %."
+        f"intervals, asymmetric near kappa = 0 (for a joint screening call of 3 or more seeds: the jackknife "
+        f"over seeds). " + calibration_text(load_calibration())
     )
+
+
+def load_calibration() -> dict:
+    """The decision rules' measured error rates shipped with the package (``kappamap/data/calibration.json``).
+
+    Made by ``validation/calibration_summary.py`` from the committed validation results:
+    counts of false "anomalous" calls on classical truth, of detections and of covering
+    kappa intervals, for a single run and a joint fit at N = 4000 and 42876, on surrogates
+    and on the seed scatter, and for a single run on Gaussian nulls at every N.
+    """
+    return json.loads(resources.files("kappamap").joinpath("data/calibration.json").read_text())
+
+
+def _pct(entry: dict) -> str:
+    return f"{100 * entry['count'] / entry['n']:.1f} % ({entry['count']} of {entry['n']})"
+
+
+def _range(entries: list[dict]) -> str:
+    """Lowest to highest of several rates, in per cent."""
+    values = [100 * e["count"] / e["n"] for e in entries]
+    lo, hi = f"{min(values):.0f}", f"{max(values):.0f}"
+    return f"{lo} %" if lo == hi else f"{lo}-{hi} %"
+
+
+def calibration_text(cal: dict) -> str:
+    """The measured error rates of the rules, in words (numbers from :func:`load_calibration`)."""
+    parts = []
+    for rule, label in (("single run", "A single run"), ("joint fit", "The joint fit of a point's seeds")):
+        for n_atoms, at in sorted(cal["rules"][rule].items(), key=lambda kv: int(kv[0])):
+            sur, seed = at["surrogates"], at["seed_scatter"]
+            parts.append(
+                f"{label} at N = {n_atoms}: {_pct(sur['false_anomalous'])} of classical surrogates and "
+                f"{_pct(seed['false_anomalous'])} of classical seed-scatter nulls are called anomalous; "
+                f"kappa = 0.3, 0.5, 0.8 per lj length is detected in "
+                + ", ".join(_range([sur["power"][k], seed["power"][k]]) for k in ("0.3", "0.5", "0.8"))
+                + " of screened nulls (surrogates and seed scatter), and the kappa interval covers the truth in "
+                + _range([*sur["coverage"].values(), *seed["coverage"].values()])
+                + " (nominal 68 %).")
+    gauss = cal["gaussian_nulls"]
+    worst = max(gauss.values(), key=lambda g: g["false_anomalous"]["count"] / g["false_anomalous"]["n"])
+    parts.append(f"On Gaussian nulls drawn from each run's own error model a single run is called anomalous in at "
+                 f"most {_pct(worst['false_anomalous'])} at every N from {min(gauss, key=int)} to "
+                 f"{max(gauss, key=int)}; the excess on the real-noise nulls is the real noise. Where the nulls fail (points whose seeds "
+                 f"rearranged unequally), and every other size: docs/error-model.md.")
+    return "Calibration on nulls built from the project's own LAMMPS noise. " + " ".join(parts)
 
 
 CLASSIFICATION_RULE = classification_rule()

@@ -1,0 +1,34 @@
+"""The report's error rates come from the committed validation results, through the package's calibration file."""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+from pathlib import Path
+
+from kappamap.report import calibration_text, classification_rule, load_calibration
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "validation"))
+
+from calibration_summary import build  # noqa: E402
+
+
+def test_package_calibration_is_the_committed_validation_results():
+    # fails when a results file was regenerated without `python validation/calibration_summary.py`
+    assert load_calibration() == json.loads(json.dumps(build()))
+
+
+def test_report_states_the_rates_of_the_calibration_it_is_given():
+    cal = load_calibration()
+    text = classification_rule()
+    single = cal["rules"]["single run"]["4000"]["surrogates"]["false_anomalous"]
+    joint = cal["rules"]["joint fit"]["42876"]["seed_scatter"]["false_anomalous"]
+    assert f"({single['count']} of {single['n']})" in text
+    assert f"({joint['count']} of {joint['n']})" in text
+    # the numbers follow the data, not the text
+    changed = copy.deepcopy(cal)
+    changed["rules"]["single run"]["4000"]["surrogates"]["false_anomalous"] = {"count": 7, "n": 100}
+    assert "7.0 % (7 of 100) of classical surrogates" in calibration_text(changed)
+    assert "7.0 % (7 of 100)" not in calibration_text(cal)
