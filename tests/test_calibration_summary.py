@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from kappamap.report import calibration_text, classification_rule, load_calibration
+from kappamap.report import calibration_table, load_calibration
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "validation"))
@@ -22,13 +22,14 @@ def test_package_calibration_is_the_committed_validation_results():
 
 def test_report_states_the_rates_of_the_calibration_it_is_given():
     cal = load_calibration()
-    text = classification_rule()
+    table = calibration_table(cal)
     single = cal["rules"]["single run"]["4000"]["surrogates"]["false_anomalous"]
     joint = cal["rules"]["joint fit"]["42876"]["seed_scatter"]["false_anomalous"]
-    assert f"({single['count']} of {single['n']})" in text
-    assert f"({joint['count']} of {joint['n']})" in text
+    assert f"({single['count']} of {single['n']})" in table
+    assert f"({joint['count']} of {joint['n']})" in table
+    assert table.count("<tr>") == 1 + 2 * 2 * 2  # header, 2 rules x 2 sizes x 2 kinds of nulls
     # the numbers follow the data, not the text
     changed = copy.deepcopy(cal)
     changed["rules"]["single run"]["4000"]["surrogates"]["false_anomalous"] = {"count": 7, "n": 100}
-    assert "7.0 % (7 of 100) of classical surrogates" in calibration_text(changed)
-    assert "7.0 % (7 of 100)" not in calibration_text(cal)
+    assert "7.0 % (7 of 100)" in calibration_table(changed)
+    assert "7.0 % (7 of 100)" not in table

@@ -26,7 +26,7 @@ def test_the_wheel_carries_templates_and_schemas_and_runs_from_an_unpacked_copy(
     # the unpacked wheel, not the source tree, resolves its own data files
     probe = ("import kappamap.config as c, kappamap.sweep as s, kappamap.simulate as m;"
              "print(c.SCHEMA.is_file(), s.EXTRA_POINTS_SCHEMA.is_file(), (m.TEMPLATES / 'pack.in').is_file(),"
-             " c.SCHEMA); import kappamap.report as r; print('Calibration on nulls' in r.CLASSIFICATION_RULE)")
+             " c.SCHEMA); import kappamap.report as r; print('seed scatter' in r.calibration_table(r.load_calibration()))")
     out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}).stdout.split()
     assert out[:3] == ["True", "True", "True"], out

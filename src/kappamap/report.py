@@ -37,7 +37,7 @@ def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
         f"below {min_signal_snr:g} sigma, or too few shells are usable. Errors are scaled up by sqrt(chi2/dof) "
         f"of the screened fit when that exceeds 1. kappa intervals are profile-likelihood (Delta chi2 = 1) "
         f"intervals, asymmetric near kappa = 0 (for a joint screening call of 3 or more seeds: the jackknife "
-        f"over seeds). " + calibration_text(load_calibration())
+        f"over seeds). Their measured error rates are in the table below."
     )
 
 
@@ -63,27 +63,35 @@ def _range(entries: list[dict]) -> str:
     return f"{lo} %" if lo == hi else f"{lo}-{hi} %"
 
 
-def calibration_text(cal: dict) -> str:
-    """The measured error rates of the rules, in words (numbers from :func:`load_calibration`)."""
-    parts = []
-    for rule, label in (("single run", "A single run"), ("joint fit", "The joint fit of a point's seeds")):
+def calibration_table(cal: dict) -> str:
+    """The rules' measured error rates as an HTML table (numbers from :func:`load_calibration`).
+
+    One row per rule, system size and kind of null: false "anomalous" calls on classical
+    truth, and the detections and covering kappa intervals at kappa = 0.3, 0.5, 0.8 per lj
+    length; then a line on the Gaussian nulls.
+    """
+    kappas = ("0.3", "0.5", "0.8")
+    rows = []
+    for rule in ("single run", "joint fit"):
         for n_atoms, at in sorted(cal["rules"][rule].items(), key=lambda kv: int(kv[0])):
-            sur, seed = at["surrogates"], at["seed_scatter"]
-            parts.append(
-                f"{label} at N = {n_atoms}: {_pct(sur['false_anomalous'])} of classical surrogates and "
-                f"{_pct(seed['false_anomalous'])} of classical seed-scatter nulls are called anomalous; "
-                f"kappa = 0.3, 0.5, 0.8 per lj length is detected in "
-                + ", ".join(_range([sur["power"][k], seed["power"][k]]) for k in ("0.3", "0.5", "0.8"))
-                + " of screened nulls (surrogates and seed scatter), and the kappa interval covers the truth in "
-                + _range([*sur["coverage"].values(), *seed["coverage"].values()])
-                + " (nominal 68 %).")
+            for kind, label in (("surrogates", "surrogates"), ("seed_scatter", "seed scatter")):
+                e = at[kind]
+                cells = [rule, n_atoms, label, _pct(e["false_anomalous"]),
+                         " / ".join(_range([e["power"][k]]) for k in kappas),
+                         " / ".join(_range([e["coverage"][k]]) for k in kappas)]
+                rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
     gauss = cal["gaussian_nulls"]
     worst = max(gauss.values(), key=lambda g: g["false_anomalous"]["count"] / g["false_anomalous"]["n"])
-    parts.append(f"On Gaussian nulls drawn from each run's own error model a single run is called anomalous in at "
-                 f"most {_pct(worst['false_anomalous'])} at every N from {min(gauss, key=int)} to "
-                 f"{max(gauss, key=int)}; the excess on the real-noise nulls is the real noise. Where the nulls fail (points whose seeds "
-                 f"rearranged unequally), and every other size: docs/error-model.md.")
-    return "Calibration on nulls built from the project's own LAMMPS noise. " + " ".join(parts)
+    head = ("<tr><th>rule</th><th>N (spheres)</th><th>nulls</th><th>false anomalous (classical truth)</th>"
+            "<th>detected at kappa = 0.3 / 0.5 / 0.8 per lj length</th>"
+            "<th>kappa interval covers the truth (nominal 68 %)</th></tr>")
+    note = (f"Nulls built from the project's own LAMMPS noise: surrogates (a real run's sign-flipped residual "
+            f"plus a known truth) and the seed scatter (each seed's deviation from its point's mean plus a known "
+            f"truth). On Gaussian nulls drawn from each run's own error model a single run is called anomalous in "
+            f"at most {_pct(worst['false_anomalous'])} at every N from {min(gauss, key=int)} to "
+            f"{max(gauss, key=int)}: the excess above is the real noise. Where the nulls fail (points whose seeds "
+            f"rearranged unequally) and every other size: docs/error-model.md.")
+    return f"<table>{head}{''.join(rows)}</table><p>{html.escape(note)}</p>"
 
 
 CLASSIFICATION_RULE = classification_rule()
@@ -345,6 +353,8 @@ td,th{{border:1px solid #ccc;padding:2px 6px}}</style></head><body>
 <p>{n_runs} runs; kappamap {html.escape(phase_map.attrs.get('kappamap_version', ''))},
 LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities in LAMMPS units lj.</p>
 <p><b>Classification rule.</b> {html.escape(classification_rule)}</p>
+<h2>Error rates of the rules</h2>
+{calibration_table(load_calibration())}
 <p><b>Ensemble errors.</b> {html.escape(summary.attrs.get('ensemble_sem_note', ''))}</p>
 {images}
 <h2>Seed ensembles (joint fit of all seeds of a point)</h2>
