@@ -56,11 +56,8 @@ def _pct(entry: dict) -> str:
     return f"{100 * entry['count'] / entry['n']:.1f} % ({entry['count']} of {entry['n']})"
 
 
-def _range(entries: list[dict]) -> str:
-    """Lowest to highest of several rates, in per cent."""
-    values = [100 * e["count"] / e["n"] for e in entries]
-    lo, hi = f"{min(values):.0f}", f"{max(values):.0f}"
-    return f"{lo} %" if lo == hi else f"{lo}-{hi} %"
+def _rate(entry: dict) -> str:
+    return f"{100 * entry['count'] / entry['n']:.0f} %"
 
 
 def calibration_table(cal: dict) -> str:
@@ -77,8 +74,8 @@ def calibration_table(cal: dict) -> str:
             for kind, label in (("surrogates", "surrogates"), ("seed_scatter", "seed scatter")):
                 e = at[kind]
                 cells = [rule, n_atoms, label, _pct(e["false_anomalous"]),
-                         " / ".join(_range([e["power"][k]]) for k in kappas),
-                         " / ".join(_range([e["coverage"][k]]) for k in kappas)]
+                         " / ".join(_rate(e["power"][k]) for k in kappas),
+                         " / ".join(_rate(e["coverage"][k]) for k in kappas)]
                 rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
     gauss = cal["gaussian_nulls"]
     worst = max(gauss.values(), key=lambda g: g["false_anomalous"]["count"] / g["false_anomalous"]["n"])
