@@ -47,7 +47,7 @@ import numpy as np
 from kappamap.fit import fit_dataset, fit_joint, profile_input
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
-from kappamap.surrogates import classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.surrogates import classical_amplitude, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, binomial, choose_cleaning, load_run,  # noqa: E402
@@ -200,8 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         keep = rd.r <= r_out - wx
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
         fr = fit_dataset(real, **FIT_OPTIONS)
-        # the residual of the surrogate test is cleaned per size in study(); amp does not depend on the degree
-        residual, amp = clean_residual(rd, r_out, edges, l_remove=min(args.l_remove), r_min=rd.r_in)
+        # the surrogate test's residual is cleaned per size in study() (choose_cleaning); the classical
+        # amplitude of the truths is the one clean_residual subtracts
+        residual, amp = None, classical_amplitude(rd.r, rd.d_r, r_out, r_min=rd.r_in)
         bc = shell_means(type("R", (), {"r": rd.r, "d_r": classical_basis(rd.r, r_out)})(), edges, keep)
         runs.append({"dir": run_dir, "record": record, "seed": record["parameters"]["seed"], "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
                      "real": real, "amp_gls": fr.amplitude_classical, "residual": residual, "amp": amp, "bc": bc,
