@@ -262,7 +262,8 @@ def test_old_records_with_negative_kappa2_count_as_fast_decay():
 
 def test_joint_screening_call_must_not_hinge_on_one_seed():
     """Seven classical seeds and one with a strong screened deviation: the joint fit alone would call
-    the point anomalous; without that seed the others are quasi-elastic, so the joint call is undetermined."""
+    the point anomalous; without that seed the others are quasi-elastic, so the joint call is undetermined.
+    The test that the seeds agree on kappa (tests/test_heterogeneity.py) catches the same seed on its own."""
     rng = np.random.default_rng(5)
     sem = 2e-3 / R
     cov = correlated_cov(sem)
@@ -273,12 +274,14 @@ def test_joint_screening_call_must_not_hinge_on_one_seed():
         mean, r_mean, r_std = shell_moments(kappa2, amp_of(kappa2))
         profiles.append(ProfileInput(r=r_mean, r_spread=r_std, count=COUNT, d_r=mean + chol @ rng.standard_normal(R.shape),
                                      d_r_sem=sem, cov=cov))
-    plain = fit_joint(profiles, R_OUT, R_IN, leave_one_seed_out=False)
-    robust = fit_joint(profiles, R_OUT, R_IN)
+    plain = fit_joint(profiles, R_OUT, R_IN, leave_one_seed_out=False, seeds_agree_check=False)
+    robust = fit_joint(profiles, R_OUT, R_IN, seeds_agree_check=False)
     alone = fit_joint(profiles[:3] + profiles[4:], R_OUT, R_IN)
     assert plain.response == "anomalous" and alone.response != "anomalous"
     assert robust.response == "undetermined" and "only with seed 3" in robust.reason
     assert len(robust.leave_one_seed_out) == 8
+    default = fit_joint(profiles, R_OUT, R_IN)
+    assert default.response == "undetermined" and "disagree on kappa" in default.reason
     # eight screened seeds stay anomalous without any one of them
     screened = [ProfileInput(r=r_mean, r_spread=r_std, count=COUNT, d_r=shell_moments(0.09, amp_of(0.09))[0]
                              + chol @ rng.standard_normal(R.shape), d_r_sem=sem, cov=cov) for _ in range(8)]

@@ -47,7 +47,10 @@ HERE = Path(__file__).resolve().parent
 
 def fit_options(args: argparse.Namespace) -> dict:
     """Options of the joint fits from the command line (the fit's defaults unless given)."""
-    return {"shell_scatter_variance": not args.no_shell_scatter}
+    options = {"shell_scatter_variance": not args.no_shell_scatter}
+    if args.seeds_agree_check != "default":
+        options["seeds_agree_check"] = args.seeds_agree_check == "1"
+    return options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--no-shell-scatter", action="store_true",
                     help="joint fits without the seeds' between-seed variance of each shell")
+    ap.add_argument("--seeds-agree-check", choices=("0", "1", "default"), default="default",
+                    help="joint fits with (1) or without (0) the test that the seeds agree on kappa")
     ap.add_argument("--l-remove", default="auto",
                     help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
                          "a degree, a comma list, or 'auto' (%s, the default); of several, the one whose surrogates match the "
@@ -115,6 +120,8 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
                              "delta_bic": fr.delta_bic, "kappa": fr.kappa, "kappa2": fr.kappa2,
                              "kappa_lo": fr.kappa_lo, "kappa_hi": fr.kappa_hi,
                              "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr,
+                             "kappa_heterogeneity_q": fr.kappa_heterogeneity_q,
+                             "kappa_heterogeneity_p": fr.kappa_heterogeneity_p,
                              "n_seeds": len(inputs)})
         print(f"{n_point + 1}/{len(points)} points, {time.time() - t0:.0f} s", flush=True)
 
@@ -146,7 +153,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
            "l_remove": choice["l_remove"], "l_remove_choice": choice,
            "seeds_per_point": sorted({len(s) for s in points.values()}), "replicas": args.replicas,
            "fit_options": fit_options(args),
-           "rates": rates, "threshold_scan": scan, "seconds": time.time() - t0}
+           "rates": rates, "threshold_scan": scan, "fits": fits, "seconds": time.time() - t0}
     write_results(Path(args.out.format(n_atoms=n_atoms)), out)
     for name, e in rates.items():
         print(name, e["responses"], "anomalous %.3f +- %.3f" % (e["anomalous"]["rate"], e["anomalous"]["err"]),

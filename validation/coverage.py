@@ -79,7 +79,9 @@ def fit_row(fr, kappa_true: float, **extra) -> dict:
             "kappa_at_bound": bool(fr.kappa_at_bound), "snr": fr.snr, "error_scale": fr.error_scale,
             "chi2_red_screened": fr.chi2_red_screened, "dilation_tau2": fr.dilation_tau2,
             "shell_scale_max": fr.shell_scale_max,
-            "kappa_jackknife_err": fr.kappa_jackknife_err, "n_seeds_used": fr.n_seeds_used, **extra}
+            "kappa_jackknife_err": fr.kappa_jackknife_err, "n_seeds_used": fr.n_seeds_used,
+            "kappa_heterogeneity_q": fr.kappa_heterogeneity_q, "kappa_heterogeneity_p": fr.kappa_heterogeneity_p,
+            **extra}
 
 
 def pull(f: dict) -> float:
@@ -173,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="joint fits with (1) or without (0) the between-seed dilation variance (default: the fit's)")
     ap.add_argument("--shell-scatter", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the seeds' between-seed variance of each shell")
+    ap.add_argument("--seeds-agree-check", choices=("0", "1", "default"), default="default",
+                    help="joint fits with (1) or without (0) the test that the seeds agree on kappa")
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
     ap.add_argument("--l-remove", default="auto",
@@ -188,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         FIT_OPTIONS["dilation_scatter_variance"] = args.dilation_scatter == "1"
     if args.shell_scatter != "default":
         FIT_OPTIONS["shell_scatter_variance"] = args.shell_scatter == "1"
+    if args.seeds_agree_check != "default":
+        FIT_OPTIONS["seeds_agree_check"] = args.seeds_agree_check == "1"
     blocks = [] if args.seed_scatter_only else [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()

@@ -396,6 +396,10 @@ ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
                                        "the seeds and added to every seed's covariance (NaN: under 3 seeds)"),
     "shell_scale_max": ("dimensionless", "largest factor by which the seeds' between-seed shell variance "
                                          "raised a stated shell variance (NaN: under 3 seeds)"),
+    "kappa_heterogeneity_q": ("dimensionless", "likelihood ratio of one kappa2 for all seeds against one per seed "
+                                               "(in units of the joint errors; NaN: one seed)"),
+    "kappa_heterogeneity_p": ("dimensionless", "chi2 p-value of kappa_heterogeneity_q on n_seeds_used - 1 dof; "
+                                               "a screening call needs p >= the fit's p_seeds_disagree"),
     "kappa_err": ("1 / lj length", "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
     "kappa2": ("1 / lj length^2", "signed kappa squared of the joint fit (negative: modified Bessel branch)"),
     "kappa2_lo": ("1 / lj length^2", "lower end of the profile-likelihood interval of the joint kappa2"),

@@ -41,6 +41,7 @@ from kappamap.fit.floating import (
     fit_floating,
     imposed_displacement,
 )
+from kappamap.fit.heterogeneity import P_SEEDS_DISAGREE, kappa_heterogeneity
 from kappamap.fit.result import FitResult
 from kappamap.fit.search import (
     DEFAULT_GRID_STEP,
@@ -191,6 +192,8 @@ def fit_joint(
     dilation_scatter_variance: bool = True,
     shell_scatter_variance: bool = True,
     leave_one_seed_out: bool = True,
+    seeds_agree_check: bool = True,
+    p_seeds_disagree: float = P_SEEDS_DISAGREE,
     rule: DecisionRule | None = None,
     radii: str = "physical",
     d_imposed: float | None = None,
@@ -245,6 +248,17 @@ def fit_joint(
         call must survive leaving out each seed in turn, else it becomes
         "undetermined" with a reason naming the seed (default True; the
         refits are listed in ``FitResult.leave_one_seed_out``).
+    seeds_agree_check : bool
+        With two or more fitted seeds and per-seed amplitudes, an "anomalous"
+        (or "fast-decay") joint call becomes "undetermined" when the seeds
+        disagree on kappa: the likelihood-ratio test of one kappa2 for all
+        against one per seed (:mod:`kappamap.fit.heterogeneity`) has a p-value
+        below ``p_seeds_disagree`` (default True; ``kappa_heterogeneity_q``,
+        ``_dof`` and ``_p`` are recorded for every such fit).
+    p_seeds_disagree : float
+        Level of that test [dimensionless] (default
+        :data:`~kappamap.fit.heterogeneity.P_SEEDS_DISAGREE`, calibrated on
+        real-noise nulls, docs/error-model.md).
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
     radii : {"physical", "floating"}
@@ -336,13 +350,21 @@ def fit_joint(
     _fill_d0(res, problem, scale2)
     _fill_evidence(res, problem, scale2)
     classify(res, decision)
+    het = kappa_heterogeneity(problem, search, scale2)
+    if het is not None:
+        res.kappa_heterogeneity_q, res.kappa_heterogeneity_dof, res.kappa_heterogeneity_p = het.q, het.dof, het.p
+        if seeds_agree_check and res.response in ("anomalous", "fast-decay") and het.p < p_seeds_disagree:
+            res.reason = (f"{res.response} only as a mixture: the {het.dof + 1} seeds disagree on kappa "
+                          f"(one kappa for all against one per seed: Q = {het.q:.3g} on {het.dof} dof, "
+                          f"p = {het.p:.2g} < {p_seeds_disagree:g})")
+            res.response = "undetermined"
     if leave_one_seed_out and res.response in ("anomalous", "fast-decay") and len(blocks) > 1:
         _check_each_seed(res, profiles, used, r_out, r_in, dict(
             shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
             cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
             dilation_scatter_variance=dilation_scatter_variance, shell_scatter_variance=shell_scatter_variance,
-            rule=decision))
+            seeds_agree_check=seeds_agree_check, p_seeds_disagree=p_seeds_disagree, rule=decision))
     return res
 
 

@@ -125,6 +125,12 @@ class FitResult:
     shell_scale_max: float = _NAN
     #: Cochran's Q of the seeds' dilation strains (expectation n_seeds - 1 without extra scatter)
     dilation_q: float = _NAN
+    #: joint fits of 2 or more seeds with per-seed amplitudes: likelihood-ratio statistic of one kappa2
+    #: for all seeds against one per seed (in units of the joint errors), its degrees of freedom
+    #: (seeds - 1) and chi2 p-value (kappamap.fit.heterogeneity); NaN / 0 otherwise
+    kappa_heterogeneity_q: float = _NAN
+    kappa_heterogeneity_dof: int = 0
+    kappa_heterogeneity_p: float = _NAN
     #: joint "anomalous"/"fast-decay" calls: the refit without each seed (seed index, class, delta_bic, kappa)
     leave_one_seed_out: list[dict[str, Any]] = field(default_factory=list)
     decision_rule: dict[str, float] = field(default_factory=dict)

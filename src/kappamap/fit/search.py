@@ -41,7 +41,7 @@ from kappamap.fit.covariance import Whitener
 from kappamap.models import screened_basis
 
 __all__ = ["Block", "Problem", "shell_basis", "StackedDesign", "stacked_classical_design", "Search", "search_kappa",
-           "kappa_interval", "default_bounds", "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
+           "kappa_interval", "default_bounds", "signed_kappa2", "DEFAULT_GRID_STEP", "DEFAULT_KAPPA_MAX_FACTOR"]
 
 #: default search bound |kappa| <= factor * pi / (median shell spacing).
 DEFAULT_KAPPA_MAX_FACTOR = 0.5
@@ -261,10 +261,30 @@ class Problem:
             chi2 of shape (m,) (inf where not finite) and amplitudes of shape
             (m, n_blocks) (the shared one repeated), for ``kappa2`` of shape (m,).
         """
+        return self._profile(*self._products(kappa2))
+
+    def fit_blocks(self, kappa2: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        """Each block's own profile chi2 at each ``kappa2``, shape (m, n_blocks), its amplitude free.
+
+        Summed over the blocks this is :meth:`fit`'s chi2 with per-seed
+        amplitudes; with a shared amplitude the blocks' chi2 do not separate
+        (ValueError).
+        """
+        if self.shared_amplitude:
+            raise ValueError("per-block chi2 needs one amplitude per block")
+        return self.block_chi2(*self._products(kappa2))
+
+    def block_chi2(self, sby: NDArray[np.float64], sbb: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Each block's profile chi2 (own amplitude) from the products b.y and b.b, shape (m, n_blocks)."""
+        with np.errstate(all="ignore"):
+            gain = np.where(sbb > 0, sby * sby / np.where(sbb > 0, sbb, 1.0), 0.0)
+        chi2 = np.sum(self._y * self._y, axis=1)[None, :] - gain
+        return np.where(np.isfinite(chi2), chi2, np.inf)
+
+    def _products(self, kappa2: NDArray[np.float64] | float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per-block products b.y and b.b of the whitened bases at ``kappa2`` (m,), each shape (m, n_blocks)."""
         B = self.whitened_padded(np.atleast_1d(np.asarray(kappa2, dtype=float)))  # (n_blocks, m, n_max)
-        sby = np.einsum("bmn,bn->mb", B, self._y)
-        sbb = np.einsum("bmn,bmn->mb", B, B)
-        return self._profile(sby, sbb)
+        return np.einsum("bmn,bn->mb", B, self._y), np.einsum("bmn,bmn->mb", B, B)
 
     def fit_grid(self, s_lo: float, s_hi: float, n_grid: int) -> NDArray[np.float64]:
         """Profile chi2 on the global grid (:func:`_grid`), direct basis evaluation in one call."""
@@ -316,6 +336,8 @@ class Search:
     chi2_classical: float
     step: float
     at_bound: bool
+    #: each block's own profile chi2 on the grid, shape (n_grid, n_blocks); None with a shared amplitude or one block
+    chi2_grid_blocks: NDArray[np.float64] | None = None
 
 
 def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float) -> Search:
@@ -335,7 +357,12 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
     ds = grid_step / problem.r_out
     n_grid = max(3, int(math.ceil((s_hi - s_lo) / ds)) + 1)
     grid = _grid(s_lo, s_hi, n_grid)
-    chi2_grid = problem.fit_grid(s_lo, s_hi, n_grid)
+    if problem.shared_amplitude or len(problem.blocks) < 2:
+        chi2_grid, chi2_grid_blocks = problem.fit_grid(s_lo, s_hi, n_grid), None
+    else:  # the blocks' own chi2 come from the same products (no further basis call)
+        sby, sbb = problem._products(signed_kappa2(grid))
+        chi2_grid = problem._profile(sby, sbb)[0]
+        chi2_grid_blocks = problem.block_chi2(sby, sbb)
     zero = np.flatnonzero(grid == 0.0)
     chi2_c = float(chi2_grid[zero[0]]) if len(zero) else problem.chi2_at(0.0)
     i = int(np.argmin(chi2_grid))
@@ -349,7 +376,7 @@ def search_kappa(problem: Problem, bounds: tuple[float, float], grid_step: float
         s_best, chi2_best = 0.0, chi2_c  # kappa2 = 0 is in the family
     at_bound = bool(s_best <= grid[0] + 1e-3 * ds or s_best >= grid[-1] - 1e-3 * ds)
     return Search(grid=grid, chi2_grid=chi2_grid, s_best=s_best, chi2_best=min(chi2_best, chi2_c),
-                  chi2_classical=chi2_c, step=ds, at_bound=at_bound)
+                  chi2_classical=chi2_c, step=ds, at_bound=at_bound, chi2_grid_blocks=chi2_grid_blocks)
 
 
 #: points of the refinement's first pass over the bracket of the best grid point (one basis call),
