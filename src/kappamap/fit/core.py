@@ -364,7 +364,7 @@ def fit_joint(
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
             cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
             dilation_scatter_variance=dilation_scatter_variance, shell_scatter_variance=shell_scatter_variance,
-            seeds_agree_check=seeds_agree_check, p_seeds_disagree=p_seeds_disagree, rule=decision))
+            seeds_agree_check=False, rule=decision))
     return res
 
 
@@ -374,7 +374,9 @@ def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: lis
 
     The joint fit is repeated without each fitted seed in turn; if any of those
     fits has another class, the point becomes "undetermined" and ``reason``
-    names the seed and what the others say.  One packing whose deviation from
+    names the seed and what the others say.  The refits ask only whether the
+    evidence survives, so they skip the test that the seeds agree on kappa
+    (which the full set has passed).  One packing whose deviation from
     the others lies along the model, far beyond its stated errors, can
     otherwise carry the evidence of the whole point (measured on the seed
     scatter of real runs; docs/fit.md).
