@@ -15,6 +15,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
+from .fit.heterogeneity import P_SEEDS_DISAGREE
 from .fit.search import shell_basis
 from .phasemap import RESPONSE_CODES
 from .plots import _robust_limits
@@ -37,7 +38,10 @@ def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
         f"below {min_signal_snr:g} sigma, or too few shells are usable. Errors are scaled up by sqrt(chi2/dof) "
         f"of the screened fit when that exceeds 1. kappa intervals are profile-likelihood (Delta chi2 = 1) "
         f"intervals, asymmetric near kappa = 0 (for a joint screening call of 3 or more seeds: the jackknife "
-        f"over seeds). Their measured error rates are in the table below."
+        f"over seeds). A joint screening call must survive leaving out each seed in turn, and the seeds must "
+        f"agree on kappa (one kappa2 for all against one per seed, likelihood-ratio p >= "
+        f"{P_SEEDS_DISAGREE:g}); else the point is undetermined. Their measured error rates are in the table "
+        f"below."
     )
 
 
