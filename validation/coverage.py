@@ -18,7 +18,10 @@ per seed.  ``--joint-subsets K[,K...]`` adds joint fits of K seeds drawn at
 random from the points that have more than K: their deviations are from the
 mean of all the point's seeds, so the K of a null are nearly independent
 (correlation -1/(n-1)), unlike the n deviations of an n-seed point, which sum
-to zero and, with n = 3, give only 4 distinct sign patterns.
+to zero and, with n = 3, give only 4 distinct sign patterns.  ``--centre median``
+(a diagnostic, not the null of the docs' tables) takes each seed's deviation from the
+median of the other seeds instead, scaled to unit variance for normal noise, so that
+one packing far off is not spread into the deviations of all the others.
 
 The choice of the sign-flip block: the surrogates' inter-shell correlations of
 the shell means are compared with the seeds' (both in units of the error
@@ -40,6 +43,7 @@ import collections
 import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -175,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="joint fits with (1) or without (0) the between-seed dilation variance (default: the fit's)")
     ap.add_argument("--shell-scatter", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the seeds' between-seed variance of each shell")
+    ap.add_argument("--centre", choices=("mean", "median"), default="mean",
+                    help="seed-scatter deviations from the mean of all seeds (the null) or from the median of the "
+                         "other seeds (a diagnostic: one packing far off is not spread into the others)")
     ap.add_argument("--seeds-agree-check", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the test that the seeds agree on kappa")
     ap.add_argument("--seed-scatter-only", action="store_true",
@@ -224,14 +231,34 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def seed_deviations(runs: list[dict]) -> dict:
-    """Per point: each seed's deviation from the point's seed mean of (shell means - own classical fit)."""
+def median_centre_scale(m: int, draws: int = 400_000) -> float:
+    """Standard deviation of ``x - median(y_1..y_m)`` for independent unit normals (Monte Carlo, fixed seed)."""
+    x = np.random.default_rng(m).standard_normal((draws, m + 1))
+    return float(np.std(x[:, 0] - np.median(x[:, 1:], axis=1)))
+
+
+def seed_deviations(runs: list[dict], centre: str = "mean") -> dict:
+    """Per point: each seed's deviation of (shell means - own classical fit) from the seeds' centre.
+
+    ``centre="mean"`` (the default null): from the mean of all the point's seeds, times
+    sqrt(n / (n - 1)).  ``centre="median"`` (a diagnostic): from the median of the other
+    seeds, divided by the standard deviation that has for normal noise, so that one packing
+    far off is not spread into the deviations of all the others (it needs 3 or more seeds).
+    """
     points = collections.defaultdict(list)
     for r in runs:
         points[r["point"]].append(r)
     for seeds in points.values():
         e = np.array([s["real"]["d_r"].to_numpy() - s["amp_gls"] * s["bc"] for s in seeds])
         n = len(seeds)
+        if centre == "median":
+            scale = median_centre_scale(n - 1) if n > 2 else math.nan
+            for i, s in enumerate(seeds):
+                with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # shells empty in every other seed
+                    s["dev"] = ((e[i] - np.nanmedian(np.delete(e, i, axis=0), axis=0)) / scale if n > 2
+                                else np.full_like(e[i], np.nan))
+            continue
         with np.errstate(invalid="ignore"):
             mean = np.nanmean(e, axis=0) if n > 1 else np.full(e.shape[1], np.nan)
         for s, row in zip(seeds, e):
@@ -273,7 +300,7 @@ def joint_subset_fits(points: dict, inputs_by_point: dict, size: int, replicas: 
 
 def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: float) -> dict:
     n_atoms = runs[0]["n_atoms"]
-    points = seed_deviations(runs)
+    points = seed_deviations(runs, args.centre)
     choice = None
     if blocks:  # the surrogates' cleaning degree, from the seeds (a single degree is used as given)
         for r in runs:
@@ -400,7 +427,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "l_remove_choice": choice,
         "seed_scatter_per_seed": per_seed_out,
         "seed_scatter_share_along_dilation": dilation_share,
-        "fit_options": FIT_OPTIONS, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
+        "fit_options": FIT_OPTIONS, "seed_scatter_centre": args.centre, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
         # the n deviations of a point sum to zero: n - 1 independent ones (each used with both signs)
         "seed_scatter_independent_deviations": int(sum(len(s) - 1 for s in points.values())),
