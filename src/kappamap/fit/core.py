@@ -249,7 +249,7 @@ def fit_joint(
         "undetermined" with a reason naming the seed (default True; the
         refits are listed in ``FitResult.leave_one_seed_out``).
     seeds_agree_check : bool
-        With two or more fitted seeds and per-seed amplitudes, an "anomalous"
+        With two or more fitted seeds, per-seed amplitudes and physical radii, an "anomalous"
         (or "fast-decay") joint call becomes "undetermined" when the seeds
         disagree on kappa: the likelihood-ratio test of one kappa2 for all
         against one per seed (:mod:`kappamap.fit.heterogeneity`) has a p-value

@@ -125,7 +125,7 @@ class FitResult:
     shell_scale_max: float = _NAN
     #: Cochran's Q of the seeds' dilation strains (expectation n_seeds - 1 without extra scatter)
     dilation_q: float = _NAN
-    #: joint fits of 2 or more seeds with per-seed amplitudes: likelihood-ratio statistic of one kappa2
+    #: joint fits of 2 or more seeds with per-seed amplitudes (physical radii): likelihood-ratio statistic of one kappa2
     #: for all seeds against one per seed (in units of the joint errors), its degrees of freedom
     #: (seeds - 1) and chi2 p-value (kappamap.fit.heterogeneity); NaN / 0 otherwise
     kappa_heterogeneity_q: float = _NAN
