@@ -31,7 +31,8 @@ def test_q_is_the_likelihood_ratio_of_one_kappa_against_one_per_seed():
     brute = joint.chi2_screened - sum(f.chi2_screened for f in own)
     assert joint.kappa_heterogeneity_dof == 3
     # the seeds' own minima come from the joint grid and a parabola: a little above the single fits' refined ones
-    assert brute - 0.01 * len(seeds) <= joint.kappa_heterogeneity_q <= brute + 1e-9, (joint.kappa_heterogeneity_q, brute)
+    q = joint.kappa_heterogeneity_q
+    assert brute - 0.01 * len(seeds) <= q <= brute + 1e-9, (q, brute)
     assert math.isclose(joint.kappa_heterogeneity_p, float(chi2_law.sf(joint.kappa_heterogeneity_q, 3)), rel_tol=1e-9)
 
 
