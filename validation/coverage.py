@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import math
 import sys
 import time
@@ -194,13 +195,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     args.l_remove = parse_l_remove(args.l_remove)
     global FIT_OPTIONS
-    FIT_OPTIONS = {} if args.dilation_nuisance == "default" else {"dilation_nuisance": args.dilation_nuisance == "1"}
-    if args.dilation_scatter != "default":
-        FIT_OPTIONS["dilation_scatter_variance"] = args.dilation_scatter == "1"
-    if args.shell_scatter != "default":
-        FIT_OPTIONS["shell_scatter_variance"] = args.shell_scatter == "1"
-    if args.seeds_agree_check != "default":
-        FIT_OPTIONS["seeds_agree_check"] = args.seeds_agree_check == "1"
+    # each "0" / "1" switch sets its fit option; "default" leaves the fit's own default
+    switches = {"dilation_nuisance": "dilation_nuisance", "dilation_scatter": "dilation_scatter_variance",
+                "shell_scatter": "shell_scatter_variance", "seeds_agree_check": "seeds_agree_check"}
+    FIT_OPTIONS = {option: getattr(args, arg) == "1" for arg, option in switches.items()
+                   if getattr(args, arg) != "default"}
     blocks = [] if args.seed_scatter_only else [parse_block(b) for b in args.blocks.split(",")]
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -231,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+@functools.lru_cache(maxsize=None)
 def median_centre_scale(m: int, draws: int = 400_000) -> float:
     """Standard deviation of ``x - median(y_1..y_m)`` for independent unit normals (Monte Carlo, fixed seed)."""
     x = np.random.default_rng(m).standard_normal((draws, m + 1))
