@@ -1,0 +1,148 @@
+"""Joint fits of the seeds that rearranged most and of those that rearranged least, point by point.
+
+arXiv 2209.05311 ties the anomalous response to plastic rearrangements.  At some points the
+seeds differ in kind: some inflations break or make a few percent of the contacts, others
+a sixth of them.  A joint fit of all seeds then averages two responses, and the seed-scatter
+nulls of such a point mix them (docs/error-model.md, "Where the nulls fail").  This script
+asks whether the packings that rearranged most, fitted on their own, respond anomalously.
+
+It is a diagnostic, not a rule, and has no threshold: every point with at least
+``--min-seeds`` seeds is split once, at the largest ratio between consecutive values of its
+seeds' sorted contact-change fractions (``inflation.contacts_changed_fraction`` of the
+records), into the seeds below ("least") and above ("most") that gap.  Each side, and the
+whole point, gets the summary's own joint fit (:func:`kappamap.phasemap.fit_point`, default
+fit options, the same code as ``phase_map_summary.nc``); a side of one seed gets the joint
+fit of that one seed.  Points are found from the records' coordinates, never from paths.
+
+    .venv/bin/python validation/split_by_kind.py RUNS_DIR [RUNS_DIR ...] \
+        --out validation/results/split_by_kind.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kappamap.phasemap import exclusion_reason, fit_point, read_records
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_commit, point_coordinates, point_label, point_of, write_results  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+#: fit fields kept per fitted side
+FIELDS = ("response", "reason", "delta_bic", "kappa2", "kappa", "kappa_lo", "kappa_hi", "n_seeds_used",
+          "kappa_heterogeneity_p", "shell_scale_max", "error_scale")
+
+
+def split_at_largest_gap(fractions: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Indices of the seeds below and above the largest ratio of consecutive sorted fractions.
+
+    Parameters
+    ----------
+    fractions : ndarray, shape (n,), n >= 2
+        Contact-change fractions of a point's seeds (dimensionless, > 0).
+
+    Returns
+    -------
+    least, most : ndarray of int
+        Indices into ``fractions`` of the two sides (sorted by fraction).
+    gap : float
+        The ratio at the split (dimensionless, >= 1).
+    """
+    order = np.argsort(fractions, kind="stable")
+    ratios = fractions[order][1:] / fractions[order][:-1]
+    cut = int(np.argmax(ratios)) + 1
+    return order[:cut], order[cut:], float(ratios[cut - 1])
+
+
+def _fit_fields(members: list[dict[str, Any]]) -> dict[str, Any]:
+    fit = fit_point(members)
+    out = {k: fit.get(k) for k in FIELDS}
+    out["seeds"] = sorted(int(m["parameters"]["seed"]) for m in members)
+    return out
+
+
+def split_point(members: list[dict[str, Any]]) -> dict[str, Any]:
+    """The split of one point's seeds and the joint fits of all, the least and the most rearranged."""
+    fractions = np.array([float(m["inflation"]["contacts_changed_fraction"]) for m in members])
+    least, most, gap = split_at_largest_gap(fractions)
+    return {
+        "seeds": [int(m["parameters"]["seed"]) for m in members],
+        "contacts_changed_fraction": fractions.tolist(),
+        "spread": float(fractions.max() / fractions.min()),
+        "gap": gap,
+        "all": _fit_fields(members),
+        "least": _fit_fields([members[i] for i in least]),
+        "most": _fit_fields([members[i] for i in most]),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="directories searched for result.json records")
+    ap.add_argument("--min-seeds", type=int, default=4, help="fewest seeds of a point to split (default 4)")
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "split_by_kind.json")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    commit = git_commit()
+    paths = sorted(p for root in args.runs for p in root.rglob("result.json"))
+    records = [r for r in read_records(paths) if "contacts_changed_fraction" in r.get("inflation", {})]
+    points = collections.defaultdict(list)
+    for rec in records:
+        points[point_of(rec)].append(rec)
+    rows = []
+    for point, members in sorted(points.items(), key=lambda kv: point_label(kv[0])):
+        # the seeds the summary fits (converged, jammed), with a positive contact change
+        usable = [m for m in members if not exclusion_reason(m)
+                  and math.isfinite(m["inflation"]["contacts_changed_fraction"])
+                  and m["inflation"]["contacts_changed_fraction"] > 0]
+        if len(usable) < args.min_seeds:
+            continue
+        row = {"point": point_label(point), "coordinates": point_coordinates(point), **split_point(usable)}
+        rows.append(row)
+        print(f"{row['point']}: spread {row['spread']:.1f}, gap {row['gap']:.1f}", flush=True)
+        for side in ("all", "least", "most"):
+            f = row[side]
+            print(f"  {side:5s} seeds {f['seeds']}: {f['response']}, delta_bic {f['delta_bic']:.1f}, "
+                  f"kappa {f['kappa']:.3g} [{f['kappa_lo']:.3g}, {f['kappa_hi']:.3g}] per lj length"
+                  + (f" ({f['reason']})" if f["reason"] else ""), flush=True)
+
+    def responses(side: str) -> dict[str, int]:  # the classes of one side, where it has 2+ seeds
+        return dict(collections.Counter(r[side]["response"] for r in rows if len(r[side]["seeds"]) >= 2))
+
+    both = [r for r in rows if min(len(r["least"]["seeds"]), len(r["most"]["seeds"])) >= 2]
+    summary = {
+        "points": len(rows),
+        "responses_all": dict(collections.Counter(r["all"]["response"] for r in rows)),
+        "responses_least_rearranged": responses("least"),
+        "responses_most_rearranged": responses("most"),
+        "points_with_2_seeds_each_side": len(both),
+        "most_rearranged_larger_delta_bic": sum(r["most"]["delta_bic"] > r["least"]["delta_bic"] for r in both),
+        "largest_delta_bic_most_rearranged": max((r["most"]["delta_bic"] for r in rows
+                                                  if len(r["most"]["seeds"]) >= 2), default=None),
+    }
+    write_results(args.out, {
+        "command": " ".join(["validation/split_by_kind.py", *sys.argv[1:]] if argv is None else argv),
+        "commit": commit,
+        "records": len(records),
+        "min_seeds": args.min_seeds,
+        "units": "kappa, kappa_lo, kappa_hi in 1/lj length; kappa2 in 1/lj length^2; the rest dimensionless",
+        "summary": summary,
+        "points": rows,
+        "seconds": time.perf_counter() - t0,
+    })
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
