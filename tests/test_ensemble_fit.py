@@ -280,6 +280,10 @@ def test_joint_screening_call_must_not_hinge_on_one_seed():
     assert plain.response == "anomalous" and alone.response != "anomalous"
     assert robust.response == "undetermined" and "only with seed 3" in robust.reason
     assert len(robust.leave_one_seed_out) == 8
+    named = fit_joint(profiles, R_OUT, R_IN, seeds_agree_check=False, seed_labels=[101 + i for i in range(8)])
+    assert "only with seed 104:" in named.reason  # the seed's number, not its position
+    with pytest.raises(ValueError, match="seed_labels"):
+        fit_joint(profiles, R_OUT, R_IN, seed_labels=[1, 2])
     default = fit_joint(profiles, R_OUT, R_IN)
     assert default.response == "undetermined" and "disagree on kappa" in default.reason
     # eight screened seeds stay anomalous without any one of them

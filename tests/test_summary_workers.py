@@ -109,3 +109,14 @@ def test_a_worker_that_dies_fails_the_call(monkeypatch):
 def test_workers_must_be_a_whole_number(workers):
     with pytest.raises(ValueError, match="workers"):
         build_summary(_records(), workers=workers)
+
+
+def test_notes_and_reasons_name_seeds_by_their_number():
+    """A seed the joint fit leaves out is named by its seed number in the point's notes, not by its place."""
+    from kappamap.phasemap import fit_point
+
+    members = [{"parameters": {"seed": 11 + s}, "profile": copy.deepcopy(p)}
+               for s, p in enumerate(_real_points()[0])]
+    members[2]["profile"]["count"] = [0] * len(members[2]["profile"]["count"])  # no usable shell left
+    fit = fit_point(members)
+    assert fit["n_seeds_used"] == 7 and "seed 13:" in fit["notes"] and "seed 2:" not in fit["notes"]

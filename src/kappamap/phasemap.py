@@ -461,6 +461,12 @@ def imposed_displacement_of(record: Mapping[str, Any]) -> float:
     return r_in * (1.0 - 1.0 / (1.0 + percent / 100.0))
 
 
+def _seed_number(record: Mapping[str, Any], position: int) -> Any:
+    """A record's seed number, or ``#position`` (its place in the point) when it has none."""
+    seed = _get(record, ("parameters", "seed"))
+    return seed if seed is not None else f"#{position}"
+
+
 def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] | None = None,
               shared_amplitude: bool = ENSEMBLE_SHARED_AMPLITUDE) -> dict[str, Any]:
     """Joint fit of all seeds of one parameter point (one kappa2, each seed its own errors).
@@ -488,7 +494,8 @@ def fit_point(members: list[Mapping[str, Any]], fit_options: Mapping[str, Any] |
     if options.get("radii") == "floating" and options.get("d_imposed") is None:
         options["d_imposed"] = float(np.nanmean([imposed_displacement_of(m) for m in members]))
     fit = fit_joint(inputs, float(np.nanmean(r_out)), float(np.nanmean(r_in)),
-                    shared_amplitude=shared_amplitude, **options).to_dict()
+                    shared_amplitude=shared_amplitude,
+                    seed_labels=[_seed_number(m, i) for i, m in enumerate(members)], **options).to_dict()
     fit["notes"] = "; ".join(filter(None, [fit["notes"], *notes]))
     return fit
 

@@ -149,16 +149,29 @@ def fit_profile(
     return fit_joint([profile], r_out, r_in, **options)
 
 
+def _seed_labels(labels: Sequence[Any] | None, n: int) -> list[str]:
+    """How reasons and notes name the ``n`` seeds: ``labels`` as text, or their positions 0 to n - 1."""
+    if labels is None:
+        return [str(i) for i in range(n)]
+    if len(labels) != n:
+        raise ValueError(f"seed_labels has {len(labels)} entries for {n} profiles")
+    return [str(label) for label in labels]
+
+
 def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max: float,
-            min_count: int, eigen_floor: float, dilation_nuisance: bool = False
+            min_count: int, eigen_floor: float, dilation_nuisance: bool = False,
+            labels: Sequence[str] | None = None
             ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
-    """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons."""
+    """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons.
+
+    Notes and reasons name a seed by ``labels[i]`` (default: its position ``i``)."""
+    labels = _seed_labels(labels, len(profiles))
     selected, used, dropped = [], [], []
     for i, p in enumerate(profiles):
         shells, why = select_shells(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_min, r_max,
                                     min_count=min_count, cov=p.cov, r_spread=p.r_spread)
         if why:
-            dropped.append(f"seed {i}: {why}" if len(profiles) > 1 else why)
+            dropped.append(f"seed {labels[i]}: {why}" if len(profiles) > 1 else why)
             continue
         selected.append(shells)
         used.append(i)
@@ -171,7 +184,7 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
                             nuisance=nuisance))
         kinds.append(kind)
         if note:
-            notes.append(f"seed {i}: {note}" if len(profiles) > 1 else note)
+            notes.append(f"seed {labels[i]}: {note}" if len(profiles) > 1 else note)
     return blocks, used, kinds, notes, dropped
 
 
@@ -194,6 +207,7 @@ def fit_joint(
     leave_one_seed_out: bool = True,
     seeds_agree_check: bool = True,
     p_seeds_disagree: float = P_SEEDS_DISAGREE,
+    seed_labels: Sequence[Any] | None = None,
     rule: DecisionRule | None = None,
     radii: str = "physical",
     d_imposed: float | None = None,
@@ -259,6 +273,10 @@ def fit_joint(
         Level of that test [dimensionless] (default
         :data:`~kappamap.fit.heterogeneity.P_SEEDS_DISAGREE`, calibrated on
         real-noise nulls, docs/error-model.md).
+    seed_labels : sequence, optional
+        How ``reason`` and ``notes`` name each profile's seed (for example its
+        seed number; default: its 0-based position in ``profiles``).  The
+        refits of ``FitResult.leave_one_seed_out`` are listed by position.
     rule : DecisionRule, optional
         Classification thresholds; single fields may also be passed as keywords.
     radii : {"physical", "floating"}
@@ -284,7 +302,8 @@ def fit_joint(
     ------
     TypeError
         For an unknown option; ValueError for ``kappa2_bounds`` with lo > hi,
-        arrays of unequal lengths or an unknown ``radii``.
+        arrays of unequal lengths, ``seed_labels`` of another length than
+        ``profiles`` or an unknown ``radii``.
     """
     if radii not in RADII_MODES:
         raise ValueError(f"radii must be one of {RADII_MODES}, got {radii!r}")
@@ -306,8 +325,9 @@ def fit_joint(
         return res
     r_lo = r_min if r_min is not None else (float(r_in) if math.isfinite(r_in) else 0.0)
     r_hi = r_max if r_max is not None else float(r_out)
+    labels = _seed_labels(seed_labels, len(profiles))
     blocks, used, kinds, notes, dropped = _blocks(profiles, float(r_out), r_lo, r_hi, min_count,
-                                                  cov_eigen_floor, dilation_nuisance)
+                                                  cov_eigen_floor, dilation_nuisance, labels)
     res.covariance = ("full" if kinds and all(k == "full" for k in kinds)
                       else "mixed" if "full" in kinds else "diagonal")
     res.cov_regularisation = "; ".join(notes)
@@ -359,7 +379,7 @@ def fit_joint(
                           f"p = {het.p:.2g} < {p_seeds_disagree:g})")
             res.response = "undetermined"
     if leave_one_seed_out and res.response in ("anomalous", "fast-decay") and len(blocks) > 1:
-        _check_each_seed(res, profiles, used, r_out, r_in, dict(
+        _check_each_seed(res, profiles, used, labels, r_out, r_in, dict(
             shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
             kappa2_bounds=kappa2_bounds, grid_step=grid_step, inflate_errors=inflate_errors,
             cov_eigen_floor=cov_eigen_floor, dilation_nuisance=dilation_nuisance,
@@ -368,8 +388,8 @@ def fit_joint(
     return res
 
 
-def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: list[int], r_out: float,
-                     r_in: float, options: dict[str, Any]) -> None:
+def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: list[int], labels: list[str],
+                     r_out: float, r_in: float, options: dict[str, Any]) -> None:
     """A joint call of screening (or fast decay) must not hinge on one seed.
 
     The joint fit is repeated without each fitted seed in turn; if any of those
@@ -390,7 +410,7 @@ def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: lis
                                        "kappa": sub.kappa})
         signed.append(math.copysign(sub.kappa, sub.kappa2))
         if sub.response != res.response and res.reason == "":
-            res.reason = (f"{res.response} only with seed {i}: without it the other {len(used) - 1} seeds "
+            res.reason = (f"{res.response} only with seed {labels[i]}: without it the other {len(used) - 1} seeds "
                           f"give {sub.response} (delta_bic = {sub.delta_bic:.3g}, kappa = {sub.kappa:.3g})")
     _jackknife_interval(res, np.asarray(signed))
     if res.reason:
