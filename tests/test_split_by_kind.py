@@ -75,3 +75,13 @@ def test_each_kind_is_fitted_on_its_own_seeds():
     assert most["response"] == "anomalous" and most["kappa_lo"] <= KAPPA <= most["kappa_hi"], most
     assert least["response"] == "quasi-elastic", least
     assert row["all"]["n_seeds_used"] == 8
+
+
+def test_every_subset_of_real_seeds_is_fitted():
+    """C(8, 3) = 56 subsets of the 8 seeds; the subsets of the 4 screened seeds alone are called anomalous."""
+    members = _records()
+    out = sbk.subset_classes(members, [3, 8])  # 8: not below the seed count, so skipped
+    assert list(out) == ["3"] and out["3"]["subsets"] == 56
+    assert sum(out["3"]["responses"].values()) == 56
+    assert out["3"]["responses"].get("anomalous", 0) >= 4  # the C(4, 3) all-screened subsets at least
+    assert out["3"]["largest_delta_bic"] > 8

@@ -14,7 +14,12 @@ whole point, gets the summary's own joint fit (:func:`kappamap.phasemap.fit_poin
 fit options, the same code as ``phase_map_summary.nc``); a side of one seed gets the joint
 fit of that one seed.  Points are found from the records' coordinates, never from paths.
 
-    .venv/bin/python validation/split_by_kind.py RUNS_DIR [RUNS_DIR ...] \
+With ``--subsets K[,K...]`` it also fits every subset of K real seeds of each point (all
+compositions of the two kinds that K seeds can have; the real profiles, no injected truth)
+and counts their classes: whether any ensemble drawn from a point's packings is called
+screened.  Subsets of one point share seeds, so they are not independent draws.
+
+    .venv/bin/python validation/split_by_kind.py RUNS_DIR [RUNS_DIR ...] --subsets 3,4 \
         --out validation/results/split_by_kind.json
 """
 
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import itertools
 import json
 import math
 import sys
@@ -85,12 +91,27 @@ def split_point(members: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def subset_classes(members: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
+    """Classes of the joint fits of every subset of ``k`` seeds, for each ``k`` of ``sizes`` below the seed count."""
+    out = {}
+    for k in sizes:
+        if k >= len(members):
+            continue
+        fits = [fit_point(list(sub)) for sub in itertools.combinations(members, k)]
+        out[str(k)] = {"subsets": len(fits),
+                       "responses": dict(collections.Counter(f["response"] for f in fits)),
+                       "largest_delta_bic": max(f["delta_bic"] for f in fits)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="directories searched for result.json records")
     ap.add_argument("--min-seeds", type=int, default=4, help="fewest seeds of a point to split (default 4)")
+    ap.add_argument("--subsets", default="", help="comma-separated subset sizes K to fit (default none)")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "split_by_kind.json")
     args = ap.parse_args(argv)
+    sizes = [int(k) for k in args.subsets.split(",") if k.strip()]
     t0 = time.perf_counter()
     commit = git_commit()
     paths = sorted(p for root in args.runs for p in root.rglob("result.json"))
@@ -107,8 +128,13 @@ def main(argv: list[str] | None = None) -> int:
         if len(usable) < args.min_seeds:
             continue
         row = {"point": point_label(point), "coordinates": point_coordinates(point), **split_point(usable)}
+        if sizes:
+            row["subsets"] = subset_classes(usable, sizes)
         rows.append(row)
         print(f"{row['point']}: spread {row['spread']:.1f}, gap {row['gap']:.1f}", flush=True)
+        for k, sub in row.get("subsets", {}).items():
+            print(f"  every {k} of {len(usable)} seeds: {sub['responses']}, largest delta_bic "
+                  f"{sub['largest_delta_bic']:.1f}", flush=True)
         for side in ("all", "least", "most"):
             f = row[side]
             print(f"  {side:5s} seeds {f['seeds']}: {f['response']}, delta_bic {f['delta_bic']:.1f}, "
@@ -129,11 +155,20 @@ def main(argv: list[str] | None = None) -> int:
         "largest_delta_bic_most_rearranged": max((r["most"]["delta_bic"] for r in rows
                                                   if len(r["most"]["seeds"]) >= 2), default=None),
     }
+    for k in map(str, sizes):
+        subs = [r["subsets"][k] for r in rows if k in r["subsets"]]
+        total: collections.Counter = collections.Counter()
+        for sub in subs:
+            total.update(sub["responses"])
+        summary[f"subsets_of_{k}"] = {"points": len(subs), "subsets": sum(x["subsets"] for x in subs),
+                                      "responses": dict(total),
+                                      "largest_delta_bic": max((x["largest_delta_bic"] for x in subs), default=None)}
     write_results(args.out, {
         "command": " ".join(["validation/split_by_kind.py", *sys.argv[1:]] if argv is None else argv),
         "commit": commit,
         "records": len(records),
         "min_seeds": args.min_seeds,
+        "subset_sizes": sizes,
         "units": "kappa, kappa_lo, kappa_hi in 1/lj length; kappa2 in 1/lj length^2; the rest dimensionless",
         "summary": summary,
         "points": rows,
