@@ -85,3 +85,6 @@ def test_every_subset_of_real_seeds_is_fitted():
     assert sum(out["3"]["responses"].values()) == 56
     assert out["3"]["responses"].get("anomalous", 0) >= 4  # the C(4, 3) all-screened subsets at least
     assert out["3"]["largest_delta_bic"] > 8
+    strong = out["3"]["strong_evidence"]  # every subset past the threshold is listed with its class
+    assert len(strong) >= 4 and all(x["delta_bic"] > 8 for x in strong)
+    assert sum(x["response"] == "anomalous" for x in strong) == out["3"]["responses"]["anomalous"]

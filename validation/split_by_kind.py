@@ -97,10 +97,16 @@ def subset_classes(members: list[dict[str, Any]], sizes: list[int]) -> dict[str,
     for k in sizes:
         if k >= len(members):
             continue
-        fits = [fit_point(list(sub)) for sub in itertools.combinations(members, k)]
+        subsets = list(itertools.combinations(members, k))
+        fits = [fit_point(list(sub)) for sub in subsets]
+        # the subsets with strong evidence for kappa2 != 0, and what their class became
+        strong = [{"seeds": sorted(int(m["parameters"]["seed"]) for m in sub), "response": f["response"],
+                   "delta_bic": f["delta_bic"], "kappa2": f["kappa2"], "kappa": f["kappa"], "reason": f["reason"]}
+                  for sub, f in zip(subsets, fits) if f["delta_bic"] > f["decision_rule"]["delta_bic_anomalous"]]
         out[str(k)] = {"subsets": len(fits),
                        "responses": dict(collections.Counter(f["response"] for f in fits)),
-                       "largest_delta_bic": max(f["delta_bic"] for f in fits)}
+                       "largest_delta_bic": max(f["delta_bic"] for f in fits),
+                       "strong_evidence": strong}
     return out
 
 
@@ -160,8 +166,14 @@ def main(argv: list[str] | None = None) -> int:
         total: collections.Counter = collections.Counter()
         for sub in subs:
             total.update(sub["responses"])
+        strong = [x for sub in subs for x in sub["strong_evidence"]]
         summary[f"subsets_of_{k}"] = {"points": len(subs), "subsets": sum(x["subsets"] for x in subs),
                                       "responses": dict(total),
+                                      "strong_evidence": len(strong),
+                                      "strong_evidence_responses": dict(collections.Counter(
+                                          x["response"] for x in strong)),
+                                      "strong_evidence_only_with_one_seed": sum(
+                                          "only with seed" in x["reason"] for x in strong),
                                       "largest_delta_bic": max((x["largest_delta_bic"] for x in subs), default=None)}
     write_results(args.out, {
         "command": " ".join(["validation/split_by_kind.py", *sys.argv[1:]] if argv is None else argv),
