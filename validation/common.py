@@ -17,7 +17,9 @@ def _head() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+        # the results files are outputs, not code: one validation writing them must not mark the next dirty
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)validation/results"], cwd=REPO,
                                capture_output=True, text=True).stdout.strip()
         return out + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
@@ -30,7 +32,10 @@ _HEAD_AT_START = _head()
 
 
 def git_commit() -> str:
-    """The repository's HEAD when the script started, with ``+dirty`` when tracked files differed from it."""
+    """The repository's HEAD when the script started, with ``+dirty`` when tracked files differed from it.
+
+    Changes under ``validation/results`` (the scripts' own outputs) do not count.
+    """
     return _HEAD_AT_START
 
 
