@@ -279,6 +279,7 @@ def test_joint_screening_call_must_not_hinge_on_one_seed():
     alone = fit_joint(profiles[:3] + profiles[4:], R_OUT, R_IN)
     assert plain.response == "anomalous" and alone.response != "anomalous"
     assert robust.response == "undetermined" and "only with seed 3" in robust.reason
+    assert robust.refused_by == "leave-one-seed-out" and plain.refused_by == ""
     assert len(robust.leave_one_seed_out) == 8
     named = fit_joint(profiles, R_OUT, R_IN, seeds_agree_check=False, seed_labels=[101 + i for i in range(8)])
     assert "only with seed 104:" in named.reason  # the seed's number, not its position
@@ -286,10 +287,12 @@ def test_joint_screening_call_must_not_hinge_on_one_seed():
         fit_joint(profiles, R_OUT, R_IN, seed_labels=[1, 2])
     default = fit_joint(profiles, R_OUT, R_IN)
     assert default.response == "undetermined" and "disagree on kappa" in default.reason
+    assert default.refused_by == "seeds-disagree"
     # eight screened seeds stay anomalous without any one of them
     screened = [ProfileInput(r=r_mean, r_spread=r_std, count=COUNT, d_r=shell_moments(0.09, amp_of(0.09))[0]
                              + chol @ rng.standard_normal(R.shape), d_r_sem=sem, cov=cov) for _ in range(8)]
-    assert fit_joint(screened, R_OUT, R_IN).response == "anomalous"
+    kept = fit_joint(screened, R_OUT, R_IN)
+    assert kept.response == "anomalous" and kept.refused_by == ""
 
 
 def test_unconverged_and_unjammed_seeds_are_flagged_and_never_fitted():

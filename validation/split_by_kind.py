@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from kappamap.fit.core import REFUSED_LEAVE_ONE_OUT, REFUSED_SEEDS_DISAGREE
 from kappamap.phasemap import exclusion_reason, fit_point, read_records
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -101,7 +102,8 @@ def subset_classes(members: list[dict[str, Any]], sizes: list[int]) -> dict[str,
         fits = [fit_point(list(sub)) for sub in subsets]
         # the subsets with strong evidence for kappa2 != 0, and what their class became
         strong = [{"seeds": sorted(int(m["parameters"]["seed"]) for m in sub), "response": f["response"],
-                   "delta_bic": f["delta_bic"], "kappa2": f["kappa2"], "kappa": f["kappa"], "reason": f["reason"]}
+                   "delta_bic": f["delta_bic"], "kappa2": f["kappa2"], "kappa": f["kappa"], "reason": f["reason"],
+                   "refused_by": f["refused_by"]}
                   for sub, f in zip(subsets, fits) if f["delta_bic"] > f["decision_rule"]["delta_bic_anomalous"]]
         out[str(k)] = {"subsets": len(fits),
                        "responses": dict(collections.Counter(f["response"] for f in fits)),
@@ -173,7 +175,9 @@ def main(argv: list[str] | None = None) -> int:
                                       "strong_evidence_responses": dict(collections.Counter(
                                           x["response"] for x in strong)),
                                       "strong_evidence_only_with_one_seed": sum(
-                                          "only with seed" in x["reason"] for x in strong),
+                                          x["refused_by"] == REFUSED_LEAVE_ONE_OUT for x in strong),
+                                      "strong_evidence_seeds_disagree": sum(
+                                          x["refused_by"] == REFUSED_SEEDS_DISAGREE for x in strong),
                                       "largest_delta_bic": max((x["largest_delta_bic"] for x in subs), default=None)}
     write_results(args.out, {
         "command": " ".join(["validation/split_by_kind.py", *sys.argv[1:]] if argv is None else argv),

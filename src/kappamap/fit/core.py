@@ -59,13 +59,17 @@ from kappamap.models import screened_basis
 if TYPE_CHECKING:  # xarray is only needed by the caller of fit_dataset
     import xarray as xr
 
-__all__ = ["ProfileInput", "fit_profile", "fit_joint", "fit_dataset", "profile_input"]
+__all__ = ["ProfileInput", "fit_profile", "fit_joint", "fit_dataset", "profile_input", "REFUSED_BY"]
 
 _NAN = math.nan
 #: two-sided probability of one standard deviation of a normal law
 ONE_SIGMA = 0.6826894921370859
 #: fewest leave-one-seed-out refits from which the jackknife interval is made
 MIN_SEEDS_JACKKNIFE = 3
+#: names of the joint-fit checks that can refuse a call (``FitResult.refused_by``)
+REFUSED_SEEDS_DISAGREE = "seeds-disagree"
+REFUSED_LEAVE_ONE_OUT = "leave-one-seed-out"
+REFUSED_BY = (REFUSED_SEEDS_DISAGREE, REFUSED_LEAVE_ONE_OUT)
 _RULE_FIELDS = {f.name for f in fields(DecisionRule)}
 
 
@@ -164,8 +168,10 @@ def _blocks(profiles: Sequence[ProfileInput], r_out: float, r_min: float, r_max:
             ) -> tuple[list[Block], list[int], list[str], list[str], list[str]]:
     """Usable, whitened blocks, their seed indices; the covariance kinds, regularisation notes, drop reasons.
 
-    Notes and reasons name a seed by ``labels[i]`` (default: its position ``i``)."""
-    labels = _seed_labels(labels, len(profiles))
+    Notes and reasons name a seed by ``labels[i]``, as :func:`_seed_labels` made them
+    (default: its position ``i``)."""
+    if labels is None:
+        labels = _seed_labels(None, len(profiles))
     selected, used, dropped = [], [], []
     for i, p in enumerate(profiles):
         shells, why = select_shells(p.r, p.d_r, p.d_r_sem, p.count, r_out, r_min, r_max,
@@ -377,7 +383,7 @@ def fit_joint(
             res.reason = (f"{res.response} only as a mixture: the {het.dof + 1} seeds disagree on kappa "
                           f"(one kappa for all against one per seed: Q = {het.q:.3g} on {het.dof} dof, "
                           f"p = {het.p:.2g} < {p_seeds_disagree:g})")
-            res.response = "undetermined"
+            res.response, res.refused_by = "undetermined", REFUSED_SEEDS_DISAGREE
     if leave_one_seed_out and res.response in ("anomalous", "fast-decay") and len(blocks) > 1:
         _check_each_seed(res, profiles, used, labels, r_out, r_in, dict(
             shared_amplitude=shared_amplitude, min_count=min_count, r_min=r_min, r_max=r_max,
@@ -414,7 +420,7 @@ def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: lis
                           f"give {sub.response} (delta_bic = {sub.delta_bic:.3g}, kappa = {sub.kappa:.3g})")
     _jackknife_interval(res, np.asarray(signed))
     if res.reason:
-        res.response = "undetermined"
+        res.response, res.refused_by = "undetermined", REFUSED_LEAVE_ONE_OUT
 
 
 def _jackknife_interval(res: FitResult, signed: NDArray[np.float64]) -> None:

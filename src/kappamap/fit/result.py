@@ -133,6 +133,10 @@ class FitResult:
     kappa_heterogeneity_p: float = _NAN
     #: joint "anomalous"/"fast-decay" calls: the refit without each seed (seed index, class, delta_bic, kappa)
     leave_one_seed_out: list[dict[str, Any]] = field(default_factory=list)
+    #: the joint-fit check that turned a call of screening or fast decay into "undetermined":
+    #: "seeds-disagree" or "leave-one-seed-out" (kappamap.fit.core.REFUSED_BY); empty when none did
+    #: (``reason`` then says what was refused and why)
+    refused_by: str = ""
     decision_rule: dict[str, float] = field(default_factory=dict)
     # floating-radii mode (kappamap.fit.floating); NaN in the physical mode
     radii: str = "physical"
