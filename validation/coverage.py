@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import collections
 import functools
+import json
 import math
 import sys
 import time
@@ -48,10 +49,12 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
 from kappamap.fit import fit_dataset, fit_joint, profile_input
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
+from kappamap.shellnoise import DEFAULT_CORRECTION, variance_factor
 from kappamap.surrogates import classical_amplitude, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -59,8 +62,12 @@ from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, binomial, choose_cleaning, l
                        parse_l_remove, shell_means)
 from common import (find_runs, git_commit, packing_folds, point_coordinates, point_label, point_of,  # noqa: E402
                     write_results)
+from seed_scatter import SIZE_TERMS  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+#: the terms of seed_scatter.SIZE_TERMS that x = r_mean / r_out, N and P/k_n determine (--variance-model)
+VARIANCE_MODEL_TERMS = {name: SIZE_TERMS[name] for name in (
+    "x", "x2", "log_n", "log_p", "x_times_log_n", "x2_times_log_n", "log_n_times_log_p")}
 LAGS = (1, 2, 3)
 #: options of every fit (set from the command line)
 FIT_OPTIONS: dict = {}
@@ -162,6 +169,44 @@ def pooled_lag_correlation(vectors: list[np.ndarray], lags=LAGS) -> list[float]:
     return out
 
 
+def load_variance_model(path: Path, name: str, fit: str = "leave_one_n_out_per_seed_projected",
+                        wall_exclusion: float = DEFAULT_WALL_EXCLUSION) -> dict:
+    """A candidate ``log g`` of ``seed_scatter.py --by-n``: its terms and coefficients (constant first).
+
+    Read from that script's results file (``by_wall_exclusion.<wx>.<fit>.models.<name>``), so no
+    coefficient is typed here.
+    """
+    sizes = json.loads(Path(path).read_text())["by_wall_exclusion"][f"{wall_exclusion:g}"]
+    model = sizes[fit]["models"][name]
+    unknown = [t for t in model["terms"] if t not in VARIANCE_MODEL_TERMS]
+    if unknown:
+        raise ValueError(f"variance model {name}: terms {unknown} need more than x, N and P/k_n")
+    return {"name": name, "fit": fit, "file": str(path), "terms": list(model["terms"]),
+            "coefficients": [float(c) for c in model["coefficients"]]}
+
+
+def rescale_variance(real: xr.Dataset, n_atoms: int, pressure_over_k_n: float, model: dict) -> xr.Dataset:
+    """The profile with each shell's variance multiplied by ``g_model / g_current`` (a candidate error model).
+
+    ``g_current`` is the profile's own correction (``kappamap.shellnoise.DEFAULT_CORRECTION``, a
+    function of x = r_mean / r_out); ``g_model = exp(c0 + sum_i c_i term_i)`` with the terms of
+    ``seed_scatter.SIZE_TERMS`` evaluated at x, N and P/k_n (dimensionless).  ``d_r_cov`` becomes
+    ``D C D`` with ``D = diag(sqrt(ratio))``, so the correlations stay; ``d_r_sem`` follows.
+    """
+    x = real["r_mean"].to_numpy() / float(real.attrs["r_out"])
+    rows = {"x": x, "n_atoms": np.full_like(x, float(n_atoms)),
+            "pressure_over_k_n": np.full_like(x, float(pressure_over_k_n))}
+    c = model["coefficients"]
+    log_g = c[0] + sum(ci * VARIANCE_MODEL_TERMS[t](rows) for ci, t in zip(c[1:], model["terms"]))
+    ratio = np.exp(log_g) / variance_factor(x, DEFAULT_CORRECTION)
+    root = np.sqrt(np.where(np.isfinite(ratio), ratio, 1.0))
+    out = real.copy()
+    out["d_r_cov"] = (real["d_r_cov"].dims, real["d_r_cov"].to_numpy() * np.outer(root, root))
+    out["d_r_sem"] = (real["d_r_sem"].dims, real["d_r_sem"].to_numpy() * root)
+    out.attrs["variance_model"] = f"{model['name']} ({model['fit']}), ratio to the profile's g applied"
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, required=True, help="a directory holding run directories (any layout)")
@@ -192,8 +237,16 @@ def main(argv: list[str] | None = None) -> int:
                          "of the surrogate test: a degree, a comma list, or 'auto' (%s, the default); of several, "
                          "the one whose surrogates match the seed scatter best at each size "
                          "(calibrate.choose_cleaning)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
+    ap.add_argument("--variance-model", default=None,
+                    help="refit every real-noise null with a candidate error model of seed_scatter.py --by-n "
+                         "(a model name of its results file, e.g. x_log_n_by_log_p) instead of the profile's own")
+    ap.add_argument("--variance-model-file", type=Path, default=HERE / "results" / "seed_scatter_by_n.json",
+                    help="the seed_scatter.py --by-n results file the candidate is read from")
     args = ap.parse_args(argv)
     args.l_remove = parse_l_remove(args.l_remove)
+    variance_model = (load_variance_model(args.variance_model_file, args.variance_model)
+                      if args.variance_model else None)
+    args.variance_model_used = variance_model or "the profile's own (kappamap.shellnoise)"
     global FIT_OPTIONS
     # each "0" / "1" switch sets its fit option; "default" leaves the fit's own default
     switches = {"dilation_nuisance": "dilation_nuisance", "dilation_scatter": "dilation_scatter_variance",
@@ -211,6 +264,9 @@ def main(argv: list[str] | None = None) -> int:
         edges = np.arange(math.ceil(r_out) + 1, dtype=float)
         keep = rd.r <= r_out - wx
         real = profile_from_radial(rd, r_out, slab_half_width=None, wall_exclusion=wx)
+        if variance_model:
+            real = rescale_variance(real, int(record["parameters"]["n_atoms"]),
+                                    float(record.get("pack", {}).get("pressure_over_k_n", math.nan)), variance_model)
         fr = fit_dataset(real, **FIT_OPTIONS)
         # the surrogate test's residual is cleaned per size in study() (choose_cleaning); the classical
         # amplitude of the truths is the one clean_residual subtracts
@@ -427,7 +483,8 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
         "l_remove_choice": choice,
         "seed_scatter_per_seed": per_seed_out,
         "seed_scatter_share_along_dilation": dilation_share,
-        "fit_options": FIT_OPTIONS, "seed_scatter_centre": args.centre, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
+        "fit_options": FIT_OPTIONS, "seed_scatter_centre": args.centre,
+        "variance_model": args.variance_model_used, "n_atoms": n_atoms, "runs": len(runs), "points": sorted(point_label(p) for p in points),
         "seeds_per_point": sorted({len(s) for s in points.values()}),
         # the n deviations of a point sum to zero: n - 1 independent ones (each used with both signs)
         "seed_scatter_independent_deviations": int(sum(len(s) - 1 for s in points.values())),
