@@ -53,6 +53,8 @@ def test_size_and_pressure_terms_act_through_n_and_p():
     np.testing.assert_allclose(at_reference["d_r_cov"], real["d_r_cov"], rtol=1e-12)
     larger_softer = rescale_variance(real, 16000, 1e-4, model)  # 0.5 log 4 - log 0.1
     np.testing.assert_allclose(larger_softer["d_r_cov"], real["d_r_cov"] * 4 ** 0.5 * 10.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="P/k_n"):
+        rescale_variance(real, 4000, math.nan, model)  # a run without its pressure is refused, not left as it was
 
 
 def test_candidates_are_read_from_the_committed_size_analysis():

@@ -193,6 +193,8 @@ def rescale_variance(real: xr.Dataset, n_atoms: int, pressure_over_k_n: float, m
     ``seed_scatter.SIZE_TERMS`` evaluated at x, N and P/k_n (dimensionless).  ``d_r_cov`` becomes
     ``D C D`` with ``D = diag(sqrt(ratio))``, so the correlations stay; ``d_r_sem`` follows.
     """
+    if not (n_atoms > 0 and math.isfinite(pressure_over_k_n) and pressure_over_k_n > 0):
+        raise ValueError(f"a candidate error model needs N and P/k_n, got {n_atoms} and {pressure_over_k_n}")
     x = real["r_mean"].to_numpy() / float(real.attrs["r_out"])
     rows = {"x": x, "n_atoms": np.full_like(x, float(n_atoms)),
             "pressure_over_k_n": np.full_like(x, float(pressure_over_k_n))}
@@ -238,11 +240,15 @@ def main(argv: list[str] | None = None) -> int:
                          "the one whose surrogates match the seed scatter best at each size "
                          "(calibrate.choose_cleaning)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
     ap.add_argument("--variance-model", default=None,
-                    help="refit every real-noise null with a candidate error model of seed_scatter.py --by-n "
-                         "(a model name of its results file, e.g. x_log_n_by_log_p) instead of the profile's own")
+                    help="refit the seed-scatter nulls (with --seed-scatter-only) with a candidate error model of "
+                         "seed_scatter.py --by-n (a model name of its results file, e.g. x_log_n_by_log_p) "
+                         "instead of the profile's own")
     ap.add_argument("--variance-model-file", type=Path, default=HERE / "results" / "seed_scatter_by_n.json",
                     help="the seed_scatter.py --by-n results file the candidate is read from")
     args = ap.parse_args(argv)
+    if args.variance_model and not args.seed_scatter_only:
+        ap.error("--variance-model rescales the real runs' errors, which only the seed-scatter nulls use: "
+                 "add --seed-scatter-only")
     args.l_remove = parse_l_remove(args.l_remove)
     variance_model = (load_variance_model(args.variance_model_file, args.variance_model)
                       if args.variance_model else None)
