@@ -88,7 +88,8 @@ def test_every_subset_of_real_seeds_is_fitted():
     strong = out["3"]["strong_evidence"]  # every subset past the threshold is listed with its class
     assert len(strong) >= 4 and all(x["delta_bic"] > 8 for x in strong)
     assert sum(x["response"] == "anomalous" for x in strong) == out["3"]["responses"]["anomalous"]
-    # a strong subset that is not anomalous names the check that refused it
-    assert all(x["refused_by"] in ("seeds-disagree", "leave-one-seed-out") for x in strong
-               if x["response"] == "undetermined" and x["kappa2"] > 0)
+    # a refused call is undetermined and its reason says why; an anomalous subset was refused by nothing
+    refused = [x for x in strong if x["refused_by"]]
+    assert all(x["refused_by"] in ("seeds-disagree", "leave-one-seed-out") and x["response"] == "undetermined"
+               and ("only with seed" in x["reason"] or "disagree on kappa" in x["reason"]) for x in refused)
     assert all(x["refused_by"] == "" for x in strong if x["response"] == "anomalous")
