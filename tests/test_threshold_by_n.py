@@ -9,7 +9,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "validation"))
 
-from threshold_by_n import build  # noqa: E402
+from threshold_by_n import build, held_out_by_point  # noqa: E402
 
 RESULTS = REPO / "validation" / "results"
 
@@ -32,3 +32,18 @@ def test_the_rule_s_own_threshold_gives_the_calibrations_rates():
         if passing is not None:
             row = next(r for r in size["scan"] if r["delta_bic_threshold"] == passing)
             assert row["surrogates_false_anomalous"] <= 0.05 and row["seed_scatter_false_anomalous"] <= 0.05
+
+
+def test_a_threshold_chosen_without_a_point_is_tested_on_it():
+    """Two points: one whose null is called at delta_bic 30, one quiet. Chosen without the loud
+    point, the threshold is the lowest (8) and the loud point's call counts; chosen without the
+    quiet one, 8 would call 1 of 2 of the loud point's nulls, so the threshold rises above 30."""
+    fits = [{"point": "loud", "response": "anomalous", "delta_bic": 30.0},
+            {"point": "loud", "response": "quasi-elastic", "delta_bic": -3.0},
+            {"point": "quiet", "response": "quasi-elastic", "delta_bic": -2.0},
+            {"point": "quiet", "response": "quasi-elastic", "delta_bic": -4.0}]
+    out = held_out_by_point(fits, [8.0, 20.0, 40.0], 0.05)
+    assert out["by_point"]["loud"] == {"threshold": 8.0, "false_anomalous": 1, "nulls": 2}
+    assert out["by_point"]["quiet"] == {"threshold": 40.0, "false_anomalous": 0, "nulls": 2}
+    assert (out["false_anomalous"], out["nulls"], out["points_without_threshold"]) == (1, 4, 0)
+    assert held_out_by_point(fits, [8.0, 20.0], 0.05)["points_without_threshold"] == 1  # none passes without quiet

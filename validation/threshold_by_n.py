@@ -12,7 +12,9 @@ N = 4000, where only the rule's own threshold is counted).
 
 It is a summary for choosing a size-dependent threshold, not one: the thresholds are the
 in-sample minima of these nulls, and at N = 42876 they rest on the two soft points whose
-packings rearranged unequally (docs/error-model.md).
+packings rearranged unequally (docs/error-model.md).  How such a choice does out of sample
+is measured by leaving out one point at a time (the seed scatter only): the threshold is
+chosen on the other points' nulls and the left-out point's false calls are counted.
 
     .venv/bin/python validation/threshold_by_n.py [--out validation/results/threshold_by_n.json]
 """
@@ -68,8 +70,38 @@ def size_rows(surrogates: dict, seed_scatter: dict) -> dict:
         ok = [r["delta_bic_threshold"] for r in rows if r["surrogates_false_anomalous"] <= target
               and r["seed_scatter_false_anomalous"] is not None and r["seed_scatter_false_anomalous"] <= target]
         smallest[f"{target:g}"] = min(ok) if ok else None
+    thresholds = [r["delta_bic_threshold"] for r in rows]
+    held_out = ({f"{target:g}": held_out_by_point(fits, thresholds, target) for target in TARGETS}
+                if fits else None)
     return {"rule_delta_bic_anomalous": rule, "scan": rows, "smallest_threshold_both_nulls": smallest,
-            "surrogate_l_remove": surrogates.get("l_remove")}
+            "seed_scatter_held_out_by_point": held_out, "surrogate_l_remove": surrogates.get("l_remove")}
+
+
+def held_out_by_point(fits: list[dict], thresholds: list[float], target: float) -> dict:
+    """Each point's seed-scatter false calls at the threshold chosen without it.
+
+    For every point, the smallest of ``thresholds`` at which the other points' classical
+    single fits are called anomalous in at most ``target`` of their nulls; then that point's
+    own calls above it.  The sum over points is an out-of-sample false-anomalous rate of a
+    threshold chosen on these nulls (the seed scatter only: the surrogate files do not keep
+    their fits).
+    """
+    points = sorted({f["point"] for f in fits})
+    rows, calls, nulls = {}, 0, 0
+
+    def count(fs, t):
+        return sum(f["response"] == "anomalous" and f["delta_bic"] > t for f in fs)
+
+    for point in points:
+        own = [f for f in fits if f["point"] == point]
+        rest = [f for f in fits if f["point"] != point]
+        chosen = next((t for t in thresholds if rest and count(rest, t) <= target * len(rest)), None)
+        own_calls = None if chosen is None else count(own, chosen)
+        rows[point] = {"threshold": chosen, "false_anomalous": own_calls, "nulls": len(own)}
+        if own_calls is not None:
+            calls, nulls = calls + own_calls, nulls + len(own)
+    return {"target": target, "false_anomalous": calls, "nulls": nulls,
+            "points_without_threshold": sum(r["threshold"] is None for r in rows.values()), "by_point": rows}
 
 
 def build(results: Path = RESULTS) -> dict:
@@ -93,6 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     for n, size in sizes.items():
         print(f"N={n}: smallest threshold with both nulls <= 5 %: {size['smallest_threshold_both_nulls']['0.05']}, "
               f"<= 2 %: {size['smallest_threshold_both_nulls']['0.02']}")
+        held = size["seed_scatter_held_out_by_point"]
+        if held:
+            print("  seed scatter, threshold chosen without each point, that point's false calls: " + ", ".join(
+                f"<= {100 * float(t):g} %: {h['false_anomalous']}/{h['nulls']}"
+                + (f" ({h['points_without_threshold']} points with no threshold left out)"
+                   if h["points_without_threshold"] else "") for t, h in held.items()))
         for r in size["scan"]:
             seed = ("-" if r["seed_scatter_false_anomalous"] is None else
                     f"{r['seed_scatter_false_anomalous_count']}/{r['seed_scatter_nulls']}")
