@@ -27,20 +27,18 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from calibration_summary import KAPPAS, SOURCES  # noqa: E402
 from common import git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-KAPPAS = ("0.3", "0.5", "0.8")
 TARGETS = (0.05, 0.02)
 
 
-def surrogate_file(n_atoms: int) -> str:
-    return "calibration.json" if n_atoms == 4000 else f"calibration_n{n_atoms}.json"
-
-
-def seed_scatter_file(n_atoms: int) -> str:
-    return "coverage_n4000.json" if n_atoms == 4000 else f"coverage_joint_n{n_atoms}.json"
+def size_files(n_atoms: int) -> tuple[str, str]:
+    """The surrogate and seed-scatter files of one size (the report's own where it names them)."""
+    named = SOURCES.get(("single run", n_atoms))
+    return named[:2] if named else (f"calibration_n{n_atoms}.json", f"coverage_joint_n{n_atoms}.json")
 
 
 def size_rows(surrogates: dict, seed_scatter: dict) -> dict:
@@ -109,8 +107,9 @@ def build(results: Path = RESULTS) -> dict:
     for path in sorted(results.glob("calibration_n*.json")) + [results / "calibration.json"]:
         sur = json.loads(path.read_text())
         n_atoms = int(sur["n_atoms"])
-        seed_path = results / seed_scatter_file(n_atoms)
-        if path.name != surrogate_file(n_atoms) or not seed_path.exists():
+        sur_name, seed_name = size_files(n_atoms)
+        seed_path = results / seed_name
+        if path.name != sur_name or not seed_path.exists():
             continue
         sizes[str(n_atoms)] = {"files": [path.name, seed_path.name],
                                **size_rows(sur, json.loads(seed_path.read_text()))}
