@@ -52,7 +52,7 @@ from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORREC
 from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
+from common import command_line, find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 KAPPAS = (0.3, 0.5, 0.8)
@@ -262,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
                     help="fit mode of the radii (kappamap.fit.floating)")
     args = ap.parse_args(argv)
+    args.command = command_line(__file__, argv)  # recorded in the results file
     candidates = parse_l_remove(args.l_remove)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -344,7 +345,7 @@ def summarise(args, n_atoms: int, fits: list[dict], runs: list[dict], choice: di
                      if r["false_anomalous"]["rate"] <= TARGET_FALSE_ANOMALOUS), None)
 
     out = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "command": args.command,
         "commit": git_commit(),
         "error_model": ERROR_MODEL,
         "variance_correction": DEFAULT_CORRECTION,

@@ -40,7 +40,7 @@ from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, screened_
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, THRESHOLDS, binomial, parse_l_remove,  # noqa: E402
                        prepare_size, runs_by_size)
-from common import find_runs, git_commit, point_label, write_results  # noqa: E402
+from common import command_line, find_runs, git_commit, point_label, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -74,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check-per-run", type=int, default=8,
                     help="surrogates per run for choosing the cleaning degree among several (no fit)")
     args = ap.parse_args(argv)
+    args.command = command_line(__file__, argv)  # recorded in the results file
     candidates = parse_l_remove(args.l_remove)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
@@ -147,7 +148,7 @@ def calibrate_size(args, n_atoms: int, points: dict, block, rng: np.random.Gener
              **{f"power_kappa={k:g}": binomial(sum(called(f, t) for f in by_truth[f"kappa={k:g}"]),
                                                len(by_truth[f"kappa={k:g}"])) for k in KAPPAS}}
             for t in THRESHOLDS]
-    out = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+    out = {"command": args.command, "commit": git_commit(),
            "rule_delta_bic_anomalous": DELTA_BIC_ANOMALOUS, "n_atoms": n_atoms, "points": len(points),
            "surrogate_radial_block": "none (one sign per sector for all shells)" if block is None else block,
            "l_remove": choice["l_remove"], "l_remove_choice": choice,

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,22 @@ def git_commit() -> str:
     Changes under ``validation/results`` (the scripts' own outputs) do not count.
     """
     return _HEAD_AT_START
+
+
+def command_line(script: str | Path, argv: list[str] | None = None) -> str:
+    """The command that ran a validation script, as typed from the repository's root.
+
+    ``script`` is the script's ``__file__`` (shown relative to the repository when it
+    lies inside it), ``argv`` the arguments its ``main`` was given (``sys.argv[1:]`` when
+    None, as on the command line); quoted so that the line can be pasted into a shell.
+    """
+    return shlex.join(["python", shown_path(script), *(sys.argv[1:] if argv is None else argv)])
+
+
+def shown_path(path: str | Path) -> str:
+    """``path`` as a results file records it: relative to the repository when inside it, else absolute."""
+    path = Path(path).resolve()
+    return str(path.relative_to(REPO) if path.is_relative_to(REPO) else path)
 
 
 def clean(o: Any) -> Any:

@@ -60,8 +60,8 @@ from kappamap.surrogates import classical_amplitude, classical_truth, screened_t
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, binomial, choose_cleaning, load_run,  # noqa: E402
                        parse_l_remove, shell_means)
-from common import (find_runs, git_commit, packing_folds, point_coordinates, point_label, point_of,  # noqa: E402
-                    write_results)
+from common import (command_line, find_runs, git_commit, packing_folds, point_coordinates,  # noqa: E402
+                    point_label, point_of, shown_path, write_results)
 from seed_scatter import SIZE_TERMS  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -181,7 +181,7 @@ def load_variance_model(path: Path, name: str, fit: str = "leave_one_n_out_per_s
     unknown = [t for t in model["terms"] if t not in VARIANCE_MODEL_TERMS]
     if unknown:
         raise ValueError(f"variance model {name}: terms {unknown} need more than x, N and P/k_n")
-    return {"name": name, "fit": fit, "file": str(path), "terms": list(model["terms"]),
+    return {"name": name, "fit": fit, "file": shown_path(path), "terms": list(model["terms"]),
             "coefficients": [float(c) for c in model["coefficients"]]}
 
 
@@ -246,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variance-model-file", type=Path, default=HERE / "results" / "seed_scatter_by_n.json",
                     help="the seed_scatter.py --by-n results file the candidate is read from")
     args = ap.parse_args(argv)
+    args.command = command_line(__file__, argv)  # recorded in the results file
     if args.variance_model and not args.seed_scatter_only:
         ap.error("--variance-model rescales the real runs' errors, which only the seed-scatter nulls use: "
                  "add --seed-scatter-only")
@@ -484,7 +485,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
                     for pt, rows in per_seed.items()}
 
     out = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "command": args.command, "commit": git_commit(),
         "l_remove": choice["l_remove"] if choice else "none (no surrogates)",
         "l_remove_choice": choice,
         "seed_scatter_per_seed": per_seed_out,

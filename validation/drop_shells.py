@@ -29,7 +29,7 @@ from kappamap.profile import profile_from_radial, radial_displacement
 from kappamap.shellnoise import ERROR_MODEL
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import git_commit, write_results  # noqa: E402
+from common import command_line, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     run_dirs = sorted(p.parent for p in args.runs.glob(
         "protocol~*/n_atoms~*/k_n~*/phi~*/drag_ratio~*/seed~*/inflation~*/run.json")
         if (p.parent / "state.dump").exists())
-    out: dict = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+    out: dict = {"command": command_line(__file__, argv), "commit": git_commit(),
                  "error_model": ERROR_MODEL, "runs": len(run_dirs), "by_wall_exclusion": {}}
     cache = []
     for run_dir in run_dirs:

@@ -39,7 +39,7 @@ from kappamap.models import d0_from_amplitude
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import KAPPAS, binomial  # noqa: E402
-from common import git_commit, write_results  # noqa: E402
+from common import command_line, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
               + "; ".join(f"{k}: power {row[k]['anomalous']['rate']:.2f} coverage {row[k]['coverage']['rate']:.3f}"
                           for k in row if k.startswith("kappa=")), flush=True)
     write_results(args.out, {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+        "command": command_line(__file__, argv), "commit": git_commit(),
         "draws_per_run_and_truth": args.draws, "seed": args.seed,
         "noise": "Gaussian, from each run's d_r_cov; truth in the fit's shell-averaged model family",
         "sizes": sizes, "seconds": time.time() - t0})

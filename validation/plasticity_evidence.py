@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -46,7 +45,7 @@ import pandas as pd  # noqa: E402
 import xarray as xr  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
-from common import git_commit, write_results  # noqa: E402
+from common import command_line, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 POINT = ["n_atoms", "k_n", "phi", "drag_ratio", "inflation"]
@@ -168,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     df = run_table(args.phase_maps)
-    out: dict = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": git_commit(),
+    out: dict = {"command": command_line(__file__, argv), "commit": git_commit(),
                  "runs": len(df), "min_seeds_per_point": MIN_SEEDS,
                  "contacts_changed_fraction_range": [float(df.contacts_changed_fraction.min()),
                                                      float(df.contacts_changed_fraction.max())],

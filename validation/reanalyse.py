@@ -29,7 +29,7 @@ from kappamap.report import (crossover_figure, ensemble_profiles_figure, kappa_s
                              phase_map_figure, save_figure)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import git_commit  # noqa: E402
+from common import command_line, git_commit  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     commit = git_commit()
     protocols = sorted({Path(r).relative_to(args.out / "runs").parts[0] for r in results})
     (args.out / "provenance.json").write_text(json.dumps({
-        "command": " ".join([Path(sys.executable).name, *sys.argv]), "commit": commit, "runs": len(records),
+        "command": command_line(__file__, argv), "commit": commit, "runs": len(records),
         "protocol_directories": protocols, "seconds": time.time() - t0}, indent=1) + "\n")
     print(f"{len(records)} runs re-analysed into {args.out} in {time.time() - t0:.0f} s")
     return 0

@@ -58,7 +58,7 @@ from kappamap.profile import radial_displacement, shell_average
 from kappamap.shellnoise import ERROR_MODEL, shell_covariance, variance_factor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import find_runs, git_commit, write_results  # noqa: E402
+from common import command_line, find_runs, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -924,6 +924,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure-only", action="store_true",
                     help="redraw the figure from the JSON written by an earlier run")
     args = ap.parse_args(argv)
+    args.command = command_line(__file__, argv)  # recorded in the results file
     if args.figure_only:
         saved = json.loads(args.out.read_text())["by_wall_exclusion"]
         figure({f"wall exclusion {k} lj length": v for k, v in saved.items()}, args.out.with_suffix(".png"))
@@ -933,7 +934,7 @@ def main(argv: list[str] | None = None) -> int:
         return main_by_n(args)
     results = {}
     payload: dict = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "command": args.command,
         "config_file": str(args.config.relative_to(REPO)) if args.config.is_relative_to(REPO) else str(args.config),
         "config": args.config.read_text() if args.config.exists() else None,
         "commit": git_commit(),
@@ -966,7 +967,7 @@ def main_by_n(args: argparse.Namespace) -> int:
     out = args.out if args.out != HERE / "results" / "seed_scatter.json" else \
         HERE / "results" / "seed_scatter_by_n.json"
     payload: dict = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "command": args.command,
         "commit": git_commit(),
         "runs": [str(r) for r in args.runs],
         "error_model": ERROR_MODEL,

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 
-from common import REPO, clean, git_commit
+from common import command_line, REPO, clean, git_commit
 
 from kappamap.config import load_config
 from kappamap.phasemap import build_phase_map, build_summary, fit_options, read_records, write_netcdf
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "cost.json").write_text(json.dumps(clean(cost), indent=1) + "\n")
     missing = sorted(set(runs.index) - {str(p.parent.relative_to(root)) for p in done})
     provenance = {
-        "command": " ".join(["python", "validation/size_batch.py", *sys.argv[1:]]),
+        "command": command_line(__file__, argv),
         "commit": git_commit(), "configfiles": args.configfile, "protocol": root.name,
         "runs_done": len(done), "runs_configured": len(runs), "sizes_done": sizes,
         "missing_runs": missing, "python": platform.python_version(),

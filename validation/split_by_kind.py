@@ -41,7 +41,7 @@ from kappamap.fit.core import REFUSED_LEAVE_ONE_OUT, REFUSED_SEEDS_DISAGREE
 from kappamap.phasemap import exclusion_reason, fit_point, read_records
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import git_commit, point_coordinates, point_label, point_of, write_results  # noqa: E402
+from common import command_line, git_commit, point_coordinates, point_label, point_of, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 #: fit fields kept per fitted side
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
                                           x["refused_by"] == REFUSED_SEEDS_DISAGREE for x in strong),
                                       "largest_delta_bic": max((x["largest_delta_bic"] for x in subs), default=None)}
     write_results(args.out, {
-        "command": " ".join(["validation/split_by_kind.py", *sys.argv[1:]] if argv is None else argv),
+        "command": command_line(__file__, argv),
         "commit": commit,
         "records": len(records),
         "min_seeds": args.min_seeds,

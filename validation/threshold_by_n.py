@@ -28,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibration_summary import KAPPAS, SOURCES  # noqa: E402
-from common import git_commit, write_results  # noqa: E402
+from common import command_line, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  delta_bic > {r['delta_bic_threshold']:4g}: surrogates {100 * r['surrogates_false_anomalous']:5.1f} % "
                   f"seed scatter {seed:>7}  power " +
                   " / ".join(f"{r[f'surrogates_power_kappa={k}']:.2f}" for k in KAPPAS))
-    write_results(args.out, {"command": " ".join(["python", "validation/threshold_by_n.py", *(argv or sys.argv[1:])]),
+    write_results(args.out, {"command": command_line(__file__, argv),
                              "commit": git_commit(), "units": "rates and powers are fractions; delta_bic dimensionless",
                              "targets": list(TARGETS), "sizes": sizes})
     print(f"wrote {args.out}")
