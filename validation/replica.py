@@ -1,0 +1,179 @@
+"""The N = 4000 validation on new packings: does what was set on one set of seeds hold on another?
+
+The error model's correction g (``kappamap.shellnoise``) was fitted on the 96 damped-MD
+runs of ``validation/seed_scatter.yaml`` (master seed 2022), and the decision rules'
+thresholds were chosen on the nulls of the same runs.  This script puts the same
+measurements, made by the same validation scripts on 96 new runs of the same sweep with
+another master seed, beside them: the pooled seed variance over the stated variance and
+the per-seed pulls (``seed_scatter.py --by-n``), the single-run and joint-fit rates on
+surrogates and on the seed scatter (false anomalous on classical truth, power, coverage
+of the kappa interval) and the real runs' classes (``phase_map_summary.nc``).  Nothing
+is refitted here; every number is read from the two sets of results files.
+
+Run (writes validation/results/replica_n4000.json, prints the table):
+
+    .venv/bin/python validation/replica.py
+
+after the new runs' results files (``*replica_n4000.json``) and their map
+(``docs/results/seed-scatter-n4000-replica``) are made as
+``validation/results/README.md`` lists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from calibration_summary import KAPPAS, _seed_scatter, _surrogates  # noqa: E402
+from common import command_line, git_commit, shown_path, write_results  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+DOCS = HERE.parent / "docs" / "results"
+
+#: the files of each set: error model (seed_scatter --by-n), single-run surrogates (calibrate.py),
+#: seed scatter of single runs and joint fits (coverage.py), joint surrogates (calibrate_joint.py)
+CALIBRATION_SET = {
+    "error_model": "seed_scatter_by_n_with_n4000_damped.json",
+    "single_surrogates": "calibration.json",
+    "single_seed_scatter": "coverage_n4000.json",
+    "joint_surrogates": "calibration_joint_n4000.json",
+    "joint_seed_scatter": "coverage_seed_scatter_shellvar_n4000.json",
+    "median_centre": "coverage_joint_median_n4000.json",
+}
+REPLICA_SET = {
+    "error_model": "seed_scatter_by_n_replica_n4000.json",
+    "single_surrogates": "calibration_replica_n4000.json",
+    "single_seed_scatter": "coverage_replica_n4000.json",
+    "joint_surrogates": "calibration_joint_replica_n4000.json",
+    "joint_seed_scatter": "coverage_replica_n4000.json",
+    "median_centre": "coverage_joint_median_replica_n4000.json",
+}
+WALL_EXCLUSION = "1.4"
+
+
+def error_model(d: dict, n_atoms: str = "4000") -> dict:
+    """Pooled seed variance / stated variance (all shells and by region) and the per-seed pulls at one N."""
+    w = d["by_wall_exclusion"][WALL_EXCLUSION]
+    per_n = w["per_n"][n_atoms]
+
+    def ratio(e: dict) -> dict:
+        return {k: e[k] for k in ("ratio", "dof", "sampling_error", "jackknife_error")}
+
+    def pulls(e: dict) -> dict:
+        return {k: e[k] for k in ("runs", "mean", "median", "max", "above_2", "mean_jackknife_error")}
+
+    return {"ratio_all_shells": ratio(per_n["all"]),
+            "ratio_by_region": {k: ratio(v) for k, v in per_n["by_region"].items()},
+            "seed_pulls": pulls(w["seed_pull_summary"][n_atoms]),
+            "seed_pulls_projected": pulls(w["seed_pull_summary_projected"][n_atoms])}
+
+
+def rates(files: dict, results: Path = RESULTS) -> dict:
+    """Every measurement of one set of results files (names as in :data:`CALIBRATION_SET`)."""
+    def load(key: str) -> dict:
+        return json.loads((results / files[key]).read_text())
+
+    single_seed, joint_seed = load("single_seed_scatter"), load("joint_seed_scatter")
+    out = {"error_model": error_model(load("error_model")),
+           "single_run": {"surrogates": _surrogates(load("single_surrogates")),
+                          "seed_scatter": _seed_scatter(single_seed["seed_scatter_single"])},
+           "joint_fit": {"surrogates": _surrogates(load("joint_surrogates")),
+                         "seed_scatter": _seed_scatter(joint_seed["seed_scatter_joint"])},
+           "files": dict(files),
+           "commits": {k: load(k).get("commit") for k in files}}
+    subsets = joint_seed.get("seed_scatter_joint_subsets") or {}
+    out["joint_fit"]["seed_scatter_subsets"] = {k: _seed_scatter(v) for k, v in subsets.items()}
+    # the diagnostic of borrowed false calls: each seed's deviation from the median of the others
+    median = load("median_centre")
+    out["median_centre"] = {"single_run": _seed_scatter(median["seed_scatter_single"]),
+                            "joint_fit": _seed_scatter(median["seed_scatter_joint"])}
+    # (older coverage files lack the breakdown; the joint one has it, from the same single-run nulls)
+    out["single_run"]["seed_scatter_false_anomalous_by_point"] = {
+        k: v for k, v in joint_seed["seed_scatter_single_false_anomalous_by_point"].items() if v}
+    return out
+
+
+def _classes(da: xr.DataArray) -> dict:
+    """Counts of each class of a CF flag variable (``flag_values`` / ``flag_meanings``), NaN left out."""
+    meanings = dict(zip(np.asarray(da.attrs["flag_values"]).tolist(), da.attrs["flag_meanings"].split()))
+    values = da.to_numpy().ravel()
+    values = values[np.isfinite(values)].astype(int)
+    return {meanings[v]: int(np.sum(values == v)) for v in sorted(meanings)}
+
+
+def real_classes(sweep_dir: Path) -> dict:
+    """Classes of the real runs (``phase_map.nc``) and of the points' joint fits (``phase_map_summary.nc``)."""
+    with xr.open_dataset(sweep_dir / "phase_map_summary.nc") as summary, \
+            xr.open_dataset(sweep_dir / "phase_map.nc") as runs:
+        dbic = summary["delta_bic"].to_numpy().ravel()
+        dbic = dbic[np.isfinite(dbic)]
+        return {"joint_fits": _classes(summary["response"]),
+                "joint_delta_bic_range": [float(dbic.min()), float(dbic.max())] if dbic.size else None,
+                "single_runs": _classes(runs["response"])}
+
+
+def _fmt(c: dict) -> str:
+    return f"{c['count']}/{c['n']} = {100 * c['count'] / c['n']:.1f} %" if c["n"] else "-"
+
+
+def table(sets: dict) -> list[str]:
+    lines = []
+    for name, s in sets.items():
+        em = s["error_model"]
+        lines.append(f"== {name}")
+        a = em["ratio_all_shells"]
+        lines.append(f"  seed var / stated var, all shells: {a['ratio']:.2f} +- {a['jackknife_error']:.2f} "
+                     f"({a['dof']:.0f} dof); by region: " + ", ".join(
+                         f"{k} {v['ratio']:.2f}" for k, v in em["ratio_by_region"].items()))
+        lines.append(f"  per-seed pulls: mean {em['seed_pulls']['mean']:.2f}, projected "
+                     f"{em['seed_pulls_projected']['mean']:.2f} +- {em['seed_pulls_projected']['mean_jackknife_error']:.2f}")
+        for rule in ("single_run", "joint_fit"):
+            for null in ("surrogates", "seed_scatter"):
+                r = s[rule][null]
+                lines.append(f"  {rule} {null}: false anomalous {_fmt(r['false_anomalous'])}; power "
+                             + " / ".join(_fmt(r["power"][k]) for k in KAPPAS) + "; coverage "
+                             + " / ".join(f"{r['coverage'][k]['count'] / r['coverage'][k]['n']:.2f}"
+                                          for k in KAPPAS))
+            for k, r in s[rule].get("seed_scatter_subsets", {}).items():
+                lines.append(f"  {rule} seed scatter, {k} seeds: false anomalous {_fmt(r['false_anomalous'])}")
+        for rule in ("single_run", "joint_fit"):
+            lines.append(f"  {rule} seed scatter, median centre: false anomalous "
+                         f"{_fmt(s['median_centre'][rule]['false_anomalous'])}")
+        lines.append(f"  single-run seed-scatter false calls by point: {s['single_run']['seed_scatter_false_anomalous_by_point']}")
+        if "real" in s:
+            lines.append(f"  real runs: {s['real']}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--replica-map", type=Path, default=DOCS / "seed-scatter-n4000-replica",
+                    help="folder with phase_map.nc and phase_map_summary.nc of the new runs")
+    ap.add_argument("--map", type=Path, default=DOCS / "seed-scatter-n4000",
+                    help="the same folder of the calibration set")
+    ap.add_argument("--results", type=Path, default=RESULTS, help="folder of both sets' results files")
+    ap.add_argument("--out", type=Path, default=RESULTS / "replica_n4000.json")
+    args = ap.parse_args(argv)
+    sets = {"calibration set (master seed 2022)": {**rates(CALIBRATION_SET, args.results),
+                                                    "real": real_classes(args.map),
+                                                    "map": shown_path(args.map)},
+            "new packings (master seed 2026)": {**rates(REPLICA_SET, args.results),
+                                                 "real": real_classes(args.replica_map),
+                                                 "map": shown_path(args.replica_map)}}
+    print("\n".join(table(sets)))
+    write_results(args.out, {"command": command_line(__file__, argv), "commit": git_commit(),
+                             "units": "ratios, pulls, delta_bic dimensionless; counts of fits",
+                             "sets": sets})
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
