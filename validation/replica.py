@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     write_results(args.out, {"command": command_line(__file__, argv), "commit": git_commit(),
                              "units": "ratios, pulls, delta_bic dimensionless; counts of fits",
                              "sets": sets})
-    print(f"wrote {args.out}")
+    print(f"wrote {shown_path(args.out)}")
     return 0
 
 
