@@ -31,6 +31,7 @@ import xarray as xr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibration_summary import KAPPAS, _seed_scatter, _surrogates  # noqa: E402
+from threshold_by_n import size_rows  # noqa: E402
 from common import command_line, git_commit, shown_path, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -94,6 +95,11 @@ def rates(files: dict, results: Path = RESULTS) -> dict:
     median = load("median_centre")
     out["median_centre"] = {"single_run": _seed_scatter(median["seed_scatter_single"]),
                             "joint_fit": _seed_scatter(median["seed_scatter_joint"])}
+    # the single-run threshold scan on both nulls (seed-scatter counts only where the file keeps its fits)
+    scan = size_rows(load("single_surrogates"), single_seed)
+    out["single_run"]["threshold_scan"] = [
+        {k: r[k] for k in ("delta_bic_threshold", "surrogates_false_anomalous", "seed_scatter_false_anomalous_count",
+                           "seed_scatter_nulls")} for r in scan["scan"]]
     # (older coverage files lack the breakdown; the joint one has it, from the same single-run nulls)
     out["single_run"]["seed_scatter_false_anomalous_by_point"] = {
         k: v for k, v in joint_seed["seed_scatter_single_false_anomalous_by_point"].items() if v}
@@ -146,6 +152,10 @@ def table(sets: dict) -> list[str]:
         for rule in ("single_run", "joint_fit"):
             lines.append(f"  {rule} seed scatter, median centre: false anomalous "
                          f"{_fmt(s['median_centre'][rule]['false_anomalous'])}")
+        lines.append("  single-run threshold scan (delta_bic > t: surrogates, seed scatter): " + ", ".join(
+            f"{r['delta_bic_threshold']:g}: {100 * r['surrogates_false_anomalous']:.1f} %, "
+            f"{'-' if r['seed_scatter_false_anomalous_count'] is None else r['seed_scatter_false_anomalous_count']}"
+            f"/{r['seed_scatter_nulls']}" for r in s["single_run"]["threshold_scan"]))
         lines.append(f"  single-run seed-scatter false calls by point: {s['single_run']['seed_scatter_false_anomalous_by_point']}")
         if "real" in s:
             lines.append(f"  real runs: {s['real']}")
