@@ -39,7 +39,8 @@ RESULTS = HERE / "results"
 DOCS = HERE.parent / "docs" / "results"
 
 #: the files of each set: error model (seed_scatter --by-n), single-run surrogates (calibrate.py),
-#: seed scatter of single runs and joint fits (coverage.py), joint surrogates (calibrate_joint.py)
+#: seed scatter of single runs and joint fits (coverage.py), joint surrogates (calibrate_joint.py),
+#: the seed scatter with the median centre (coverage.py --centre median)
 CALIBRATION_SET = {
     "error_model": "seed_scatter_by_n_with_n4000_damped.json",
     "single_surrogates": "calibration.json",
@@ -48,14 +49,24 @@ CALIBRATION_SET = {
     "joint_seed_scatter": "coverage_seed_scatter_shellvar_n4000.json",
     "median_centre": "coverage_joint_median_n4000.json",
 }
-REPLICA_SET = {
-    "error_model": "seed_scatter_by_n_replica_n4000.json",
-    "single_surrogates": "calibration_replica_n4000.json",
-    "single_seed_scatter": "coverage_replica_n4000.json",
-    "joint_surrogates": "calibration_joint_replica_n4000.json",
-    "joint_seed_scatter": "coverage_replica_n4000.json",
-    "median_centre": "coverage_joint_median_replica_n4000.json",
+
+
+def replica_set(n_atoms: int) -> dict:
+    """The new packings' files at one size (the options of the first set's, ``*_replica_n<N>``)."""
+    return {"error_model": f"seed_scatter_by_n_replica_n{n_atoms}.json",
+            "single_surrogates": f"calibration_replica_n{n_atoms}.json",
+            "single_seed_scatter": f"coverage_replica_n{n_atoms}.json",
+            "joint_surrogates": f"calibration_joint_replica_n{n_atoms}.json",
+            "joint_seed_scatter": f"coverage_replica_n{n_atoms}.json",
+            "median_centre": f"coverage_joint_median_replica_n{n_atoms}.json"}
+
+
+#: per size: (label, files, map folder) of the set the rules were set on, then of the new packings
+SIZES = {
+    4000: (("calibration set (master seed 2022)", CALIBRATION_SET, "seed-scatter-n4000"),
+           ("new packings (master seed 2026)", replica_set(4000), "seed-scatter-n4000-replica")),
 }
+REPLICA_SET = replica_set(4000)
 WALL_EXCLUSION = "1.4"
 
 
@@ -76,13 +87,13 @@ def error_model(d: dict, n_atoms: str = "4000") -> dict:
             "seed_pulls_projected": pulls(w["seed_pull_summary_projected"][n_atoms])}
 
 
-def rates(files: dict, results: Path = RESULTS) -> dict:
+def rates(files: dict, results: Path = RESULTS, n_atoms: int = 4000) -> dict:
     """Every measurement of one set of results files (names as in :data:`CALIBRATION_SET`)."""
     def load(key: str) -> dict:
         return json.loads((results / files[key]).read_text())
 
     single_seed, joint_seed = load("single_seed_scatter"), load("joint_seed_scatter")
-    out = {"error_model": error_model(load("error_model")),
+    out = {"error_model": error_model(load("error_model"), str(n_atoms)),
            "single_run": {"surrogates": _surrogates(load("single_surrogates")),
                           "seed_scatter": _seed_scatter(single_seed["seed_scatter_single"])},
            "joint_fit": {"surrogates": _surrogates(load("joint_surrogates")),
@@ -114,10 +125,11 @@ def _classes(da: xr.DataArray) -> dict:
     return {meanings[v]: int(np.sum(values == v)) for v in sorted(meanings)}
 
 
-def real_classes(sweep_dir: Path) -> dict:
-    """Classes of the real runs (``phase_map.nc``) and of the points' joint fits (``phase_map_summary.nc``)."""
-    with xr.open_dataset(sweep_dir / "phase_map_summary.nc") as summary, \
-            xr.open_dataset(sweep_dir / "phase_map.nc") as runs:
+def real_classes(sweep_dir: Path, n_atoms: int = 4000) -> dict:
+    """Classes of the real runs (``phase_map.nc``) and of the points' joint fits (``phase_map_summary.nc``) at one N."""
+    with xr.open_dataset(sweep_dir / "phase_map_summary.nc") as all_summary, \
+            xr.open_dataset(sweep_dir / "phase_map.nc") as all_runs:
+        summary, runs = (d.sel(n_atoms=[n_atoms]) for d in (all_summary, all_runs))
         dbic = summary["delta_bic"].to_numpy().ravel()
         dbic = dbic[np.isfinite(dbic)]
         return {"joint_fits": _classes(summary["response"]),
@@ -162,26 +174,26 @@ def table(sets: dict) -> list[str]:
     return lines
 
 
+def build(n_atoms: int, results: Path = RESULTS, docs: Path = DOCS) -> dict:
+    """Both sets of one size, as the results file holds them."""
+    return {label: {**rates(files, results, n_atoms), "real": real_classes(docs / folder, n_atoms),
+                    "map": shown_path(docs / folder)}
+            for label, files, folder in SIZES[n_atoms]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--replica-map", type=Path, default=DOCS / "seed-scatter-n4000-replica",
-                    help="folder with phase_map.nc and phase_map_summary.nc of the new runs")
-    ap.add_argument("--map", type=Path, default=DOCS / "seed-scatter-n4000",
-                    help="the same folder of the calibration set")
+    ap.add_argument("--n-atoms", type=int, choices=sorted(SIZES), default=4000)
     ap.add_argument("--results", type=Path, default=RESULTS, help="folder of both sets' results files")
-    ap.add_argument("--out", type=Path, default=RESULTS / "replica_n4000.json")
+    ap.add_argument("--out", default=str(RESULTS / "replica_n{n_atoms}.json"))
     args = ap.parse_args(argv)
-    sets = {"calibration set (master seed 2022)": {**rates(CALIBRATION_SET, args.results),
-                                                    "real": real_classes(args.map),
-                                                    "map": shown_path(args.map)},
-            "new packings (master seed 2026)": {**rates(REPLICA_SET, args.results),
-                                                 "real": real_classes(args.replica_map),
-                                                 "map": shown_path(args.replica_map)}}
+    out = Path(args.out.format(n_atoms=args.n_atoms))
+    sets = build(args.n_atoms, args.results)
     print("\n".join(table(sets)))
-    write_results(args.out, {"command": command_line(__file__, argv), "commit": git_commit(),
-                             "units": "ratios, pulls, delta_bic dimensionless; counts of fits",
-                             "sets": sets})
-    print(f"wrote {shown_path(args.out)}")
+    write_results(out, {"command": command_line(__file__, argv), "commit": git_commit(), "n_atoms": args.n_atoms,
+                        "units": "ratios, pulls, delta_bic dimensionless; counts of fits",
+                        "sets": sets})
+    print(f"wrote {shown_path(out)}")
     return 0
 
 
