@@ -1,22 +1,23 @@
-"""The N = 4000 validation on new packings: does what was set on one set of seeds hold on another?
+"""The validation on new packings: does what was set on one set of seeds hold on another?
 
 The error model's correction g (``kappamap.shellnoise``) was fitted on the 96 damped-MD
 runs of ``validation/seed_scatter.yaml`` (master seed 2022), and the decision rules'
-thresholds were chosen on the nulls of the same runs.  This script puts the same
-measurements, made by the same validation scripts on 96 new runs of the same sweep with
-another master seed, beside them: the pooled seed variance over the stated variance and
-the per-seed pulls (``seed_scatter.py --by-n``), the single-run and joint-fit rates on
-surrogates and on the seed scatter (false anomalous on classical truth, power, coverage
-of the kappa interval) and the real runs' classes (``phase_map_summary.nc``).  Nothing
-is refitted here; every number is read from the two sets of results files.
+thresholds were chosen on the nulls of the same runs; the size study's rates at N = 10000
+rest on 4 seeds per point.  This script puts the same measurements, made by the same
+validation scripts with the same options on new packings of the same sweep, beside them:
+the pooled seed variance over the stated variance and the per-seed pulls
+(``seed_scatter.py --by-n``), the single-run and joint-fit rates on surrogates and on the
+seed scatter (false anomalous on classical truth, power, coverage of the kappa interval,
+the threshold scan, the median-centred diagnostic) and the real runs' classes
+(``phase_map.nc``, ``phase_map_summary.nc``).  Nothing is refitted here; every number is
+read from the two sets of results files.
 
-Run (writes validation/results/replica_n4000.json, prints the table):
+Run (writes validation/results/replica_n<N>.json, prints the table):
 
-    .venv/bin/python validation/replica.py
+    .venv/bin/python validation/replica.py --n-atoms 4000     # or 10000
 
-after the new runs' results files (``*replica_n4000.json``) and their map
-(``docs/results/seed-scatter-n4000-replica``) are made as
-``validation/results/README.md`` lists.
+after the new runs' results files (``*replica_n<N>.json``) and their map (the folder in
+:data:`SIZES`, under ``docs/results``) are made as ``validation/results/README.md`` lists.
 """
 
 from __future__ import annotations
@@ -65,6 +66,13 @@ def replica_set(n_atoms: int) -> dict:
 SIZES = {
     4000: (("calibration set (master seed 2022)", CALIBRATION_SET, "seed-scatter-n4000"),
            ("new packings (master seed 2026)", replica_set(4000), "seed-scatter-n4000-replica")),
+    10000: (("size study (seeds 1-4)", {
+                "error_model": "seed_scatter_by_n.json", "single_surrogates": "calibration_n10000.json",
+                "single_seed_scatter": "coverage_joint_n10000.json",
+                "joint_surrogates": "calibration_joint_n10000.json",
+                "joint_seed_scatter": "coverage_joint_n10000.json",
+                "median_centre": "coverage_joint_median_n10000.json"}, "size-scaling"),
+            ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
 }
 REPLICA_SET = replica_set(4000)
 WALL_EXCLUSION = "1.4"
@@ -101,7 +109,8 @@ def rates(files: dict, results: Path = RESULTS, n_atoms: int = 4000) -> dict:
            "files": dict(files),
            "commits": {k: load(k).get("commit") for k in files}}
     subsets = joint_seed.get("seed_scatter_joint_subsets") or {}
-    out["joint_fit"]["seed_scatter_subsets"] = {k: _seed_scatter(v) for k, v in subsets.items()}
+    out["joint_fit"]["seed_scatter_subsets"] = {k: _seed_scatter(v) for k, v in subsets.items()
+                                                if "classical" in v}  # (no subsets larger than a point)
     # the diagnostic of borrowed false calls: each seed's deviation from the median of the others
     median = load("median_centre")
     out["median_centre"] = {"single_run": _seed_scatter(median["seed_scatter_single"]),
