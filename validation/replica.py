@@ -63,23 +63,22 @@ def replica_set(n_atoms: int) -> dict:
             "median_centre": f"coverage_joint_median_replica_n{n_atoms}.json"}
 
 
+def size_study_set(n_atoms: int) -> dict:
+    """The size study's files at one size (those its rates in the docs are read from)."""
+    return {"error_model": "seed_scatter_by_n.json", "single_surrogates": f"calibration_n{n_atoms}.json",
+            "single_seed_scatter": f"coverage_joint_n{n_atoms}.json",
+            "joint_surrogates": f"calibration_joint_n{n_atoms}.json",
+            "joint_seed_scatter": f"coverage_joint_n{n_atoms}.json",
+            "median_centre": f"coverage_joint_median_n{n_atoms}.json"}
+
+
 #: per size: (label, files, map folder) of the set the rules were set on, then of the new packings
 SIZES = {
+    2000: (("size study (seeds 1-8)", size_study_set(2000), "size-scaling"),
+           ("new packings (seeds 101-108)", replica_set(2000), "size-n2000-replica")),
     4000: (("calibration set (master seed 2022)", CALIBRATION_SET, "seed-scatter-n4000"),
            ("new packings (master seed 2026)", replica_set(4000), "seed-scatter-n4000-replica")),
-    2000: (("size study (seeds 1-8)", {
-                "error_model": "seed_scatter_by_n.json", "single_surrogates": "calibration_n2000.json",
-                "single_seed_scatter": "coverage_joint_n2000.json",
-                "joint_surrogates": "calibration_joint_n2000.json",
-                "joint_seed_scatter": "coverage_joint_n2000.json",
-                "median_centre": "coverage_joint_median_n2000.json"}, "size-scaling"),
-           ("new packings (seeds 101-108)", replica_set(2000), "size-n2000-replica")),
-    10000: (("size study (seeds 1-4)", {
-                "error_model": "seed_scatter_by_n.json", "single_surrogates": "calibration_n10000.json",
-                "single_seed_scatter": "coverage_joint_n10000.json",
-                "joint_surrogates": "calibration_joint_n10000.json",
-                "joint_seed_scatter": "coverage_joint_n10000.json",
-                "median_centre": "coverage_joint_median_n10000.json"}, "size-scaling"),
+    10000: (("size study (seeds 1-4)", size_study_set(10000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
 }
 REPLICA_SET = replica_set(4000)
