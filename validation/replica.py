@@ -2,10 +2,10 @@
 
 The error model's correction g (``kappamap.shellnoise``) was fitted on the 96 damped-MD
 runs of ``validation/seed_scatter.yaml`` (master seed 2022), and the decision rules'
-thresholds were chosen on the nulls of the same runs; the size study's rates at N = 2000
-and 10000 rest on 8 and 4 seeds per point.  This script puts the same measurements, made
-by the same validation scripts with the same options on new packings of the same sweep,
-beside them:
+thresholds were chosen on the nulls of the same runs; the size study's rates at N = 2000,
+5000 and 10000 rest on 8, 6 and 4 seeds per point.  This script puts the same
+measurements, made by the same validation scripts with the same options on new packings
+of the same sweep, beside them:
 the pooled seed variance over the stated variance and the per-seed pulls
 (``seed_scatter.py --by-n``), the single-run and joint-fit rates on surrogates and on the
 seed scatter (false anomalous on classical truth, power, coverage of the kappa interval,
@@ -15,7 +15,7 @@ read from the two sets of results files.
 
 Run (writes validation/results/replica_n<N>.json, prints the table):
 
-    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 10000
+    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 5000, 10000
 
 after the new runs' results files (``*replica_n<N>.json``) and their map (the folder in
 :data:`SIZES`, under ``docs/results``) are made as ``validation/results/README.md`` lists.
@@ -78,6 +78,8 @@ SIZES = {
            ("new packings (seeds 101-108)", replica_set(2000), "size-n2000-replica")),
     4000: (("calibration set (master seed 2022)", CALIBRATION_SET, "seed-scatter-n4000"),
            ("new packings (master seed 2026)", replica_set(4000), "seed-scatter-n4000-replica")),
+    5000: (("size study (seeds 1-6)", size_study_set(5000), "size-scaling"),
+           ("new packings (seeds 101-108)", replica_set(5000), "size-n5000-replica")),
     10000: (("size study (seeds 1-4)", size_study_set(10000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
 }
