@@ -106,8 +106,11 @@ def error_model(d: dict, n_atoms: str = "4000") -> dict:
 
 def rates(files: dict, results: Path = RESULTS, n_atoms: int = 4000) -> dict:
     """Every measurement of one set of results files (names as in :data:`CALIBRATION_SET`)."""
+    # each file read once (several keys name the same file; some are megabytes)
+    parsed = {name: json.loads((results / name).read_text()) for name in set(files.values())}
+
     def load(key: str) -> dict:
-        return json.loads((results / files[key]).read_text())
+        return parsed[files[key]]
 
     single_seed, joint_seed = load("single_seed_scatter"), load("joint_seed_scatter")
     out = {"error_model": error_model(load("error_model"), str(n_atoms)),
