@@ -18,7 +18,9 @@ the GLS fit.  Measured:
 
 The surrogates' cleaning degree (``--l-remove``; ``auto``: the degree among 2, 3, 4
 whose surrogates' shell-mean variance matches the seed scatter best at each size,
-:func:`prepare_size`) is chosen before any fit and recorded in the results file.
+:func:`prepare_size`; ``match``: the mixture of two neighbouring degrees' cleanings
+whose variance matches it exactly, computed without random draws,
+:func:`choose_matched_cleaning`) is chosen before any fit and recorded in the results file.
 
 Runs are found anywhere under RUNS_DIR (a ``run.json`` record beside its final
 dump) and grouped by their records' coordinates, never by path names; every
@@ -43,13 +45,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kappamap.dump import read_dump
 from kappamap.fit import fit_dataset
 from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
-from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION
-from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, clean_residual, screened_truth, surrogate
+from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION, variance_factor
+from kappamap.surrogates import (DEFAULT_RADIAL_BLOCK, SECTOR_DIRECTIONS, classical_truth, clean_residual,
+                                 screened_truth, sector_index, surrogate)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import command_line, find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
@@ -105,14 +109,32 @@ def rate_by_run(fits: list[dict], hit) -> dict:
 L_REMOVE_CANDIDATES = (2, 3, 4)
 
 
+#: ``--l-remove match``: the rotations of the sector cones over which the surrogates' expected
+#: shell-mean variance is averaged, drawn once from a fixed seed, so that every script that
+#: cleans the same runs makes the same choice (see :func:`choose_matched_cleaning`)
+MATCH_ROTATIONS = 256
+MATCH_ROTATION_SEED = 20261216
+
+L_REMOVE_HELP = ("highest spherical-harmonic degree removed from the residual per shell before the flips: "
+                 "a degree, a comma list, 'auto' (%s, the default: of several, the one whose surrogates match the "
+                 "seed scatter best at each size, from random check surrogates) or 'match' (the mixture of two "
+                 "neighbouring degrees of %s whose surrogates match the seed scatter exactly, computed without random "
+                 "draws)" % ((",".join(map(str, L_REMOVE_CANDIDATES)),) * 2))
+
+
 def parse_l_remove(text: str) -> tuple[int, ...]:
-    """``"auto"`` -> :data:`L_REMOVE_CANDIDATES`; ``"3"`` -> (3,); ``"2,3"`` -> (2, 3)."""
-    if str(text).strip().lower() == "auto":
+    """``"auto"`` or ``"match"`` -> :data:`L_REMOVE_CANDIDATES`; ``"3"`` -> (3,); ``"2,3"`` -> (2, 3)."""
+    if str(text).strip().lower() in ("auto", "match"):
         return L_REMOVE_CANDIDATES
     values = tuple(int(t) for t in str(text).split(",") if t.strip())
     if not values or min(values) < 1:
-        raise ValueError(f"--l-remove must be 'auto' or positive degrees, got {text!r}")
+        raise ValueError(f"--l-remove must be 'auto', 'match' or positive degrees, got {text!r}")
     return values
+
+
+def is_match(text: str) -> bool:
+    """Whether ``--l-remove`` asks for the matched mixture (:func:`choose_matched_cleaning`)."""
+    return str(text).strip().lower() == "match"
 
 
 def variance_check(runs: list[dict], key: str) -> dict:
@@ -165,8 +187,143 @@ def choose_l_remove(scores: dict[int, float]) -> int:
     return min(finite, key=lambda l: abs(math.log(scores[l])))
 
 
+def flip_variance_terms(rd, residuals: list[np.ndarray], edges: np.ndarray, keep: np.ndarray,
+                        rotations: np.ndarray) -> np.ndarray:
+    """Shell-mean variance of plain sign-flip surrogates, exact over the signs, for mixtures of residuals.
+
+    For one rotation of the 12 cones, a surrogate's shell-mean deviation is
+    ``sum_j s_j R_kj / n_k``: independent signs ``s_j`` per sector, ``R_kj`` the residual summed
+    over the kept particles of shell k in sector j, ``n_k`` the kept particles of shell k (as
+    :func:`shell_means` counts them).  Its variance over the signs is ``sum_j R_kj**2 / n_k**2``,
+    and the mean over the signs is 0, so its variance over rotations and signs is that sum's
+    mean over the rotations.  Radial blocks of flips (``surrogate(radial_block=...)``) do not
+    change it: a shell lies in one block.
+
+    Parameters
+    ----------
+    rd : RadialDisplacement
+        The real run.
+    residuals : list of ndarray, each shape (n,)
+        Cleaned residuals [lj length] (NaN counts as 0, as in :func:`kappamap.surrogates.surrogate`).
+    edges : ndarray, shape (n_shells + 1,)
+        Shell edges [lj length].
+    keep : ndarray of bool, shape (n,)
+        The particles the shell means use.
+    rotations : ndarray, shape (n_rot, 3, 3)
+        Rotations of the cones to average over.
+
+    Returns
+    -------
+    ndarray, shape (n_res, n_res, n_shells)
+        ``G[a, b, k]``, the mean over rotations of ``sum_j R^a_kj R^b_kj / n_k**2`` [lj length**2]:
+        the residual ``sum_a w_a residuals[a]`` gives surrogates with shell-mean variance
+        ``sum_ab w_a w_b G[a, b, k]``.  NaN for empty shells.
+    """
+    n_shells, n_sec = len(edges) - 1, len(SECTOR_DIRECTIONS)
+    idx = np.searchsorted(edges, rd.r[keep], side="right") - 1
+    inside = (idx >= 0) & (idx < n_shells)
+    idx = idx[inside]
+    unit = (rd.rel_before[keep] / rd.r[keep, None])[inside]
+    values = np.array([np.nan_to_num(np.asarray(res, dtype=float)[keep][inside]) for res in residuals])
+    cnt = np.bincount(idx, minlength=n_shells).astype(float)
+    gram = np.zeros((len(residuals), len(residuals), n_shells))
+    for rotation in rotations:
+        cell = idx * n_sec + sector_index(unit, rotation)
+        sums = np.array([np.bincount(cell, weights=v, minlength=n_shells * n_sec) for v in values])
+        sums = sums.reshape(len(residuals), n_shells, n_sec)
+        gram += np.einsum("akj,bkj->abk", sums, sums)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return gram / len(rotations) / cnt**2
+
+
+def _mixture_variance(gram: np.ndarray, a: int, b: int, t: float) -> np.ndarray:
+    """Shell-mean variance of ``(1 - t) residual_a + t residual_b`` from :func:`flip_variance_terms`."""
+    return (1 - t) ** 2 * gram[a, a] + 2 * t * (1 - t) * gram[a, b] + t**2 * gram[b, b]
+
+
+def choose_matched_cleaning(runs: list[dict], candidates: tuple[int, ...], scaled_check: bool = True,
+                            tol: float = 1e-4) -> dict:
+    """The surrogates' cleaning that matches the seed scatter: a mixture of two neighbouring degrees.
+
+    Every run's residual is cleaned of its ``1 <= l <= L`` patterns for each candidate ``L``
+    (ascending), and the plain-flip surrogates' shell-mean variance of each cleaning, and of
+    every mixture ``(1 - t) res_L + t res_L'`` of two neighbouring ones, is computed exactly over
+    the signs and averaged over :data:`MATCH_ROTATIONS` fixed rotations
+    (:func:`flip_variance_terms`), with no random draws: the choice is a property of the runs.
+    The score is the median surrogate / seed variance over the shells (:func:`match_score`,
+    pooled over points as :func:`variance_check`).  Where two neighbouring degrees bracket 1,
+    ``t`` is set by bisection so that the score is 1 (to ``tol``); otherwise the candidate whose
+    score is closest to 1 on a log scale is used (:func:`choose_l_remove`).  Cleaning more
+    removes more of each shell's low-l power, so the score falls from one degree to the next.
+
+    ``runs`` as for :func:`choose_cleaning`; each gets ``amp``, ``residual`` (the mixture) and the
+    exact ``sur_var_plain`` (and ``sur_var``, the plain one times the spectral correction's
+    factor ``g(r_mean / r_out)`` of each shell, with ``scaled_check``).  Returns the choice:
+    ``l_remove`` = ``L + t`` (the mixture's degree, dimensionless), the pair, ``t``, the
+    candidates' scores and the matched score.
+    """
+    candidates = tuple(sorted(candidates))
+    rotations = Rotation.random(MATCH_ROTATIONS, np.random.default_rng(MATCH_ROTATION_SEED)).as_matrix()
+    n_c = len(candidates)
+    for run in runs:
+        residuals = []
+        for l_remove in candidates:
+            residual, run["amp"] = clean_residual(run["rd"], run["r_out"], run["edges"], l_remove=l_remove,
+                                                  r_min=run["rd"].r_in)
+            residuals.append(residual)
+        run["_residuals"] = residuals
+        run["_gram"] = flip_variance_terms(run["rd"], residuals, run["edges"], run["keep"], rotations)
+
+    def check(a: int, t: float) -> dict:
+        b = min(a + 1, n_c - 1)
+        for run in runs:
+            run["_sur_var"] = _mixture_variance(run["_gram"], a, b, t)
+        return variance_check(runs, "_sur_var")
+
+    checks = {candidates[i]: check(i, 0.0) for i in range(n_c)}
+    scores = {l: match_score(c["surrogate_over_seed"]) for l, c in checks.items()}
+    bracket = next((i for i in range(n_c - 1)
+                    if math.isfinite(scores[candidates[i]]) and math.isfinite(scores[candidates[i + 1]])
+                    and scores[candidates[i]] >= 1.0 >= scores[candidates[i + 1]]), None)
+    if bracket is None:
+        a, t = candidates.index(choose_l_remove(scores)), 0.0
+    else:
+        a, lo, hi = bracket, 0.0, 1.0
+        while hi - lo > tol:  # the score is continuous in t, >= 1 at lo and <= 1 at hi
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if match_score(check(a, mid)["surrogate_over_seed"]) >= 1.0 else (lo, mid)
+        t = 0.5 * (lo + hi)
+    b = min(a + 1, n_c - 1)
+    matched = check(a, t)
+    for run in runs:
+        run["residual"] = (1 - t) * np.nan_to_num(run["_residuals"][a]) + t * np.nan_to_num(run["_residuals"][b])
+        run["residual"][~np.isfinite(run["_residuals"][a])] = np.nan
+        run["sur_var_plain"] = run.pop("_sur_var")
+        if scaled_check:
+            rd, edges = run["rd"], run["edges"]
+            idx = np.searchsorted(edges, rd.r, side="right") - 1
+            ok = (idx >= 0) & (idx < len(edges) - 1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                r_mean = (np.bincount(idx[ok], weights=rd.r[ok], minlength=len(edges) - 1)
+                          / np.bincount(idx[ok], minlength=len(edges) - 1))
+            run["sur_var"] = run["sur_var_plain"] * variance_factor(r_mean / run["r_out"], SPECTRAL_CORRECTION)
+        else:
+            run["sur_var"] = None
+        del run["_residuals"], run["_gram"]
+    return {"l_remove": round(candidates[a] + t, 4), "mode": "match", "candidates": list(candidates),
+            "pair": [candidates[a], candidates[b]], "fraction_of_next_degree": t,
+            "median_surrogate_over_seed": {str(l): scores[l] for l in candidates},
+            "matched_median_surrogate_over_seed": match_score(matched["surrogate_over_seed"]),
+            "surrogate_over_seed_by_l_remove": {str(l): checks[l]["surrogate_over_seed"] for l in candidates},
+            "surrogate_over_seed_matched": matched["surrogate_over_seed"],
+            "rotations": MATCH_ROTATIONS, "rotation_seed": MATCH_ROTATION_SEED,
+            "rule": "residual (1 - t) res_L + t res_L' of the neighbouring degrees L < L' whose median surrogate / "
+                    "seed shell-mean variance (shells from 1 lj length out, exact over the signs, mean over fixed "
+                    "rotations) brackets 1, with t such that it is 1; else the candidate closest to 1 on a log scale"}
+
+
 def choose_cleaning(runs: list[dict], candidates: tuple[int, ...], n_check: int, seed: int, block,
-                    scaled_check: bool = True) -> dict:
+                    scaled_check: bool = True, match: bool = False) -> dict:
     """Choose the surrogates' cleaning degree of one size from its seeds (in place on ``runs``).
 
     Each run's residual is cleaned of its ``1 <= l <= l_remove`` patterns for every
@@ -181,7 +338,11 @@ def choose_cleaning(runs: list[dict], candidates: tuple[int, ...], n_check: int,
     ``seed_means`` and ``model_var``; each gets ``amp``, ``residual`` of the chosen degree
     and the check's variances ``sur_var_plain`` (and ``sur_var``, the scaled variant, with
     ``scaled_check``).  Returns the choice (``l_remove``, the candidates' scores and checks).
+    With ``match`` the choice is :func:`choose_matched_cleaning` (no random draws; ``n_check``,
+    ``seed`` and ``block`` are not used).
     """
+    if match:
+        return choose_matched_cleaning(runs, candidates, scaled_check)
     n_atoms = int(runs[0]["n_atoms"])
     checks, residuals = {}, {}
     for l_remove in candidates:
@@ -211,7 +372,7 @@ def choose_cleaning(runs: list[dict], candidates: tuple[int, ...], n_check: int,
 
 
 def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int, seed: int,
-                 block, wx: float, scaled_check: bool = True) -> tuple[list[dict], dict]:
+                 block, wx: float, scaled_check: bool = True, match: bool = False) -> tuple[list[dict], dict]:
     """Load the runs of one size and choose the surrogates' cleaning degree (:func:`choose_cleaning`).
 
     Returns the prepared runs (dicts with ``dir``, ``record``, ``rd``, ``r_out``, ``edges``,
@@ -229,7 +390,7 @@ def prepare_size(run_dirs: list[Path], candidates: tuple[int, ...], n_check: int
         runs.append({"dir": run_dir, "record": record, "rd": rd, "r_out": r_out, "edges": edges, "keep": keep,
                      "point": point_of(record), "n_atoms": int(record["parameters"]["n_atoms"]),
                      "seed_means": shell_means(rd, edges, keep), "model_var": np.diag(real["d_r_cov"].to_numpy())})
-    return runs, choose_cleaning(runs, candidates, n_check, seed, block, scaled_check)
+    return runs, choose_cleaning(runs, candidates, n_check, seed, block, scaled_check, match)
 
 
 def runs_by_size(run_dirs: list[Path], sizes: list[int] | None) -> dict[int, list[Path]]:
@@ -255,10 +416,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-runs", type=int, default=None, help="use at most this many runs")
     ap.add_argument("--n-atoms", type=int, nargs="*", default=None, help="only runs of these system sizes")
     ap.add_argument("--seed", type=int, default=20261215)
-    ap.add_argument("--l-remove", default="auto",
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
-                         "a degree, a comma list, or 'auto' (%s, the default); of several, the one whose surrogates match the "
-                         "seed scatter best at each size" % ",".join(map(str, L_REMOVE_CANDIDATES)))
+    ap.add_argument("--l-remove", default="auto", help=L_REMOVE_HELP)
     ap.add_argument("--radii", choices=("physical", "floating"), default="physical",
                     help="fit mode of the radii (kappamap.fit.floating)")
     args = ap.parse_args(argv)
@@ -272,7 +430,8 @@ def main(argv: list[str] | None = None) -> int:
         run_dirs = run_dirs[:: max(1, len(run_dirs) // args.max_runs)][: args.max_runs]
     wx = DEFAULT_WALL_EXCLUSION
     for n_atoms, dirs in runs_by_size(run_dirs, args.n_atoms).items():
-        runs, choice = prepare_size(dirs, candidates, args.check_per_run, args.seed, block, wx)
+        runs, choice = prepare_size(dirs, candidates, args.check_per_run, args.seed, block, wx,
+                                    match=is_match(args.l_remove))
         print(f"N={n_atoms}: {len(runs)} runs loaded; median surrogate / seed variance by l_remove "
               f"{ {l: round(v, 2) for l, v in choice['median_surrogate_over_seed'].items()} }: "
               f"l_remove = {choice['l_remove']} ({time.time() - t0:.0f} s)", flush=True)

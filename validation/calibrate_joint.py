@@ -38,7 +38,7 @@ from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial
 from kappamap.surrogates import DEFAULT_RADIAL_BLOCK, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, THRESHOLDS, binomial, parse_l_remove,  # noqa: E402
+from calibrate import (KAPPAS, L_REMOVE_HELP, THRESHOLDS, binomial, is_match, parse_l_remove,  # noqa: E402
                        prepare_size, runs_by_size)
 from common import command_line, find_runs, git_commit, point_label, write_results  # noqa: E402
 
@@ -67,10 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="joint fits without the seeds' between-seed variance of each shell")
     ap.add_argument("--seeds-agree-check", choices=("0", "1", "default"), default="default",
                     help="joint fits with (1) or without (0) the test that the seeds agree on kappa")
-    ap.add_argument("--l-remove", default="auto",
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips: "
-                         "a degree, a comma list, or 'auto' (%s, the default); of several, the one whose surrogates match the "
-                         "seed scatter best at each size (calibrate.prepare_size)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
+    ap.add_argument("--l-remove", default="auto", help=L_REMOVE_HELP + " (calibrate.prepare_size)")
     ap.add_argument("--check-per-run", type=int, default=8,
                     help="surrogates per run for choosing the cleaning degree among several (no fit)")
     args = ap.parse_args(argv)
@@ -81,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     block = None if args.radial_block.strip().lower() == "none" else int(args.radial_block)
     for n_atoms, dirs in runs_by_size(find_runs(args.runs), args.n_atoms).items():
         runs, choice = prepare_size(dirs, candidates, args.check_per_run, args.seed, block, DEFAULT_WALL_EXCLUSION,
-                                    scaled_check=False)
+                                    scaled_check=False, match=is_match(args.l_remove))
         points: dict = collections.defaultdict(list)
         for run in runs:
             points[run["point"]].append((run["rd"], run["residual"], run["amp"], run["r_out"], run["edges"]))

@@ -58,7 +58,7 @@ from kappamap.shellnoise import DEFAULT_CORRECTION, variance_factor
 from kappamap.surrogates import classical_amplitude, classical_truth, screened_truth, surrogate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from calibrate import (KAPPAS, L_REMOVE_CANDIDATES, binomial, choose_cleaning, load_run,  # noqa: E402
+from calibrate import (KAPPAS, L_REMOVE_HELP, binomial, choose_cleaning, is_match, load_run,  # noqa: E402
                        parse_l_remove, shell_means)
 from common import (command_line, find_runs, git_commit, packing_folds, point_coordinates,  # noqa: E402
                     point_label, point_of, shown_path, write_results)
@@ -235,10 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-scatter-only", action="store_true",
                     help="only test 2 (seed scatter, single and joint); no surrogates")
     ap.add_argument("--l-remove", default="auto",
-                    help="highest spherical-harmonic degree removed from the residual per shell before the flips "
-                         "of the surrogate test: a degree, a comma list, or 'auto' (%s, the default); of several, "
-                         "the one whose surrogates match the seed scatter best at each size "
-                         "(calibrate.choose_cleaning)" % ",".join(map(str, L_REMOVE_CANDIDATES)))
+                    help=L_REMOVE_HELP + ", for the surrogate test (calibrate.choose_cleaning)")
     ap.add_argument("--variance-model", default=None,
                     help="refit the seed-scatter nulls (with --seed-scatter-only) with a candidate error model of "
                          "seed_scatter.py --by-n (a model name of its results file, e.g. x_log_n_by_log_p) "
@@ -250,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.variance_model and not args.seed_scatter_only:
         ap.error("--variance-model rescales the real runs' errors, which only the seed-scatter nulls use: "
                  "add --seed-scatter-only")
+    args.l_remove_match = is_match(args.l_remove)
     args.l_remove = parse_l_remove(args.l_remove)
     variance_model = (load_variance_model(args.variance_model_file, args.variance_model)
                       if args.variance_model else None)
@@ -370,7 +368,7 @@ def study(args, runs: list[dict], blocks: list, rng: np.random.Generator, t0: fl
             r["seed_means"] = shell_means(r["rd"], r["edges"], r["keep"])
             r["model_var"] = r["stated_sd"] ** 2
         choice = choose_cleaning(runs, args.l_remove, args.check_per_run, args.seed, None,
-                                 scaled_check=False)
+                                 scaled_check=False, match=args.l_remove_match)
         print(f"N={n_atoms}: median surrogate / seed variance by l_remove "
               f"{ {l: round(v, 2) for l, v in choice['median_surrogate_over_seed'].items()} }: "
               f"l_remove = {choice['l_remove']}", flush=True)
