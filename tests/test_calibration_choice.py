@@ -147,4 +147,4 @@ def test_matched_cleaning_without_a_bracket_takes_the_closest_degree():
     choice = choose_cleaning(runs, (2, 3, 4), n_check=0, seed=0, block=None, match=True)
     assert all(v < 1.0 for v in choice["median_surrogate_over_seed"].values())
     assert choice["l_remove"] == 2 and choice["fraction_of_next_degree"] == 0.0
-    assert parse_l_remove("match") == (2, 3, 4)
+    assert parse_l_remove("match") == (1, 2, 3, 4)

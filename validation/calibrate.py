@@ -109,6 +109,10 @@ def rate_by_run(fits: list[dict], hit) -> dict:
 L_REMOVE_CANDIDATES = (2, 3, 4)
 
 
+#: cleaning degrees mixed by ``--l-remove match`` (see :func:`choose_matched_cleaning`); it may
+#: also clean less than ``auto`` does (translations only, l = 1), where l <= 2 is already too quiet
+MATCH_CANDIDATES = (1, 2, 3, 4)
+
 #: ``--l-remove match``: the rotations of the sector cones over which the surrogates' expected
 #: shell-mean variance is averaged, drawn once from a fixed seed, so that every script that
 #: cleans the same runs makes the same choice (see :func:`choose_matched_cleaning`)
@@ -119,13 +123,16 @@ L_REMOVE_HELP = ("highest spherical-harmonic degree removed from the residual pe
                  "a degree, a comma list, 'auto' (%s, the default: of several, the one whose surrogates match the "
                  "seed scatter best at each size, from random check surrogates) or 'match' (the mixture of two "
                  "neighbouring degrees of %s whose surrogates match the seed scatter exactly, computed without random "
-                 "draws)" % ((",".join(map(str, L_REMOVE_CANDIDATES)),) * 2))
+                 "draws)" % (",".join(map(str, L_REMOVE_CANDIDATES)), ",".join(map(str, MATCH_CANDIDATES))))
 
 
 def parse_l_remove(text: str) -> tuple[int, ...]:
-    """``"auto"`` or ``"match"`` -> :data:`L_REMOVE_CANDIDATES`; ``"3"`` -> (3,); ``"2,3"`` -> (2, 3)."""
-    if str(text).strip().lower() in ("auto", "match"):
+    """``"auto"`` -> :data:`L_REMOVE_CANDIDATES`; ``"match"`` -> :data:`MATCH_CANDIDATES`; ``"3"`` -> (3,);
+    ``"2,3"`` -> (2, 3)."""
+    if str(text).strip().lower() == "auto":
         return L_REMOVE_CANDIDATES
+    if is_match(text):
+        return MATCH_CANDIDATES
     values = tuple(int(t) for t in str(text).split(",") if t.strip())
     if not values or min(values) < 1:
         raise ValueError(f"--l-remove must be 'auto', 'match' or positive degrees, got {text!r}")
