@@ -3,7 +3,7 @@
 The error model's correction g (``kappamap.shellnoise``) was fitted on the 96 damped-MD
 runs of ``validation/seed_scatter.yaml`` (master seed 2022), and the decision rules'
 thresholds were chosen on the nulls of the same runs; the size study's rates at N = 2000,
-5000 and 10000 rest on 8, 6 and 4 seeds per point.  This script puts the same
+5000, 10000 and 20000 rest on 8, 6, 4 and 6 seeds per point.  This script puts the same
 measurements, made by the same validation scripts with the same options on new packings
 of the same sweep, beside them:
 the pooled seed variance over the stated variance and the per-seed pulls
@@ -15,7 +15,7 @@ read from the two sets of results files.
 
 Run (writes validation/results/replica_n<N>.json, prints the table):
 
-    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 5000, 10000
+    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 5000, 10000, 20000
 
 after the new runs' results files (``*replica_n<N>.json``) and their map (the folder in
 :data:`SIZES`, under ``docs/results``) are made as ``validation/results/README.md`` lists.
@@ -82,6 +82,8 @@ SIZES = {
            ("new packings (seeds 101-108)", replica_set(5000), "size-n5000-replica")),
     10000: (("size study (seeds 1-4)", size_study_set(10000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
+    20000: (("size study (seeds 1-6)", size_study_set(20000), "size-scaling"),
+            ("new packings (seeds 101-108)", replica_set(20000), "size-n20000-replica")),
 }
 REPLICA_SET = replica_set(4000)
 WALL_EXCLUSION = "1.4"
