@@ -148,3 +148,19 @@ def test_matched_cleaning_without_a_bracket_takes_the_closest_degree():
     assert all(v < 1.0 for v in choice["median_surrogate_over_seed"].values())
     assert choice["l_remove"] == 2 and choice["fraction_of_next_degree"] == 0.0
     assert parse_l_remove("match") == (1, 2, 3, 4)
+
+
+@pytest.mark.parametrize("n_atoms", [2000, 10000, 20000])
+def test_committed_matched_cleanings_are_the_same_in_both_scripts(n_atoms):
+    # the random-check choice ('auto') differed between calibrate.py and calibrate_joint.py on the
+    # same runs (N = 10000); the matched one is a property of the runs, so the two files must agree
+    import json
+    results = REPO / "validation" / "results"
+    single = json.loads((results / f"calibration_match_replica_n{n_atoms}.json").read_text())
+    joint = json.loads((results / f"calibration_joint_match_replica_n{n_atoms}.json").read_text())
+    assert "--l-remove match" in single["command"] and "--l-remove match" in joint["command"]
+    assert single["l_remove"] == joint["l_remove"]
+    assert single["l_remove_choice"]["median_surrogate_over_seed"] == joint["l_remove_choice"]["median_surrogate_over_seed"]
+    choice = single["l_remove_choice"]
+    if 0 < choice["fraction_of_next_degree"] < 1:
+        assert choice["matched_median_surrogate_over_seed"] == pytest.approx(1.0, abs=2e-3)
