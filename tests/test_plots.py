@@ -103,3 +103,28 @@ def test_report_figures_show_classes_and_intervals(summary_and_map, tmp_path):
         assert (tmp_path / f"{name}.png").stat().st_size > 5000
     page = html_report(summary, phase_map, [tmp_path / "pm.png"], "rule")
     assert "kappa_lo" in page and "fast_decay_fraction" in page
+
+
+def test_log_axes_spanning_about_a_decade_have_readable_minor_labels():
+    # the N = 20000 replica's two pressures span 1.04 decades: matplotlib then labels minor ticks
+    # (3e-4, 4e-4, 6e-4, 2e-3, 3e-3), which overlapped at the default size
+    from pathlib import Path
+
+    from kappamap.report import crossover_figure
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "size-n20000-replica"
+    summary = xr.open_dataset(folder / "phase_map_summary.nc")
+    fig = crossover_figure(summary)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for ax in fig.axes:
+        boxes = [t.get_window_extent(renderer) for t in ax.get_xticklabels(minor=True) + ax.get_xticklabels()
+                 if t.get_text() and t.get_visible()
+                 and ax.get_xlim()[0] <= t.get_position()[0] <= ax.get_xlim()[1]]
+        assert len(boxes) >= 3
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                assert not a.overlaps(b), "tick labels overlap"

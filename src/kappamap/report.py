@@ -266,11 +266,17 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
                    label="left out (not converged or not jammed)")
         values = seeds[name][np.isfinite(seeds[name])]
         if scale == "log" and (values > 0).all():
-            ax.set_xscale("log")
+            _log_x(ax)
     axes[0].legend(fontsize=7)
     fig.suptitle("kappa of every seed (dots) and of the joint fit of each point's seeds (points with "
                  "profile-likelihood intervals), coloured by class")
     return fig
+
+
+def _log_x(ax) -> None:
+    """Log x axis whose minor-tick labels (drawn when it spans about a decade) do not overlap."""
+    ax.set_xscale("log")
+    ax.tick_params(axis="x", which="minor", labelsize=6, labelrotation=45)
 
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> None:
@@ -423,7 +429,7 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
                    label=f"quasi-elastic below {DELTA_BIC_QUASI_ELASTIC:g}")
     ax_frac.axhline(0.5, color="k", lw=0.5)
     for ax in (ax_kappa, ax_bic, ax_frac):
-        ax.set_xscale("log")
+        _log_x(ax)
         ax.set_xlabel("P / k_n [dimensionless]")
     ax_kappa.set_ylabel("kappa of the joint fit [1 / lj length]")
     ax_bic.set_ylabel("delta BIC of the joint fit [dimensionless]")
