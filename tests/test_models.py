@@ -149,3 +149,24 @@ def test_screened_broadcasts_grid():
     assert tab.shape == (3, len(R_GRID))
     for i, k in enumerate(k2):
         np.testing.assert_array_equal(tab[i], screened_basis(R_GRID, k, R_OUT))
+
+
+@pytest.mark.parametrize("block", [1, 7, 16384, 10**9])
+def test_table_in_row_blocks_is_the_elementwise_basis_bit_for_bit(monkeypatch, block):
+    """The table path (closed forms in blocks of rows, the series elements found in the sorted
+    delta^2) against the elementwise path, for any block size: radii sorted and not, at the wall,
+    on the series boundary |kappa2| delta^2 = Z_SERIES, grids and random kappa2 of both signs."""
+    import kappamap.models as models
+
+    monkeypatch.setattr(models, "TABLE_BLOCK", block)
+    rng = np.random.default_rng(7)
+    cases = [(np.array([R_OUT - 1.0, R_OUT - 0.5, R_OUT, 1.0]), np.array([-Z_SERIES, Z_SERIES, 0.0, 2.0, -3.0]))]
+    for i in range(40):
+        r = rng.uniform(0.3, R_OUT, int(rng.integers(1, 300)))
+        r = np.sort(r) if i % 2 else r
+        s = np.linspace(-3.0, 3.0, int(rng.integers(1, 700))) if i % 3 else rng.uniform(-3.0, 3.0, 50)
+        cases.append((r, s * np.abs(s)))
+    for r, k2 in cases:
+        table = screened_basis(r[None, :], k2[:, None], R_OUT)
+        rr, kk = np.broadcast_arrays(r[None, :], k2[:, None])
+        np.testing.assert_array_equal(table, screened_basis(rr, kk, R_OUT))  # 2-D, not a row and a column

@@ -120,3 +120,32 @@ def test_notes_and_reasons_name_seeds_by_their_number():
     members[2]["profile"]["count"] = [0] * len(members[2]["profile"]["count"])  # no usable shell left
     fit = fit_point(members)
     assert fit["n_seeds_used"] == 7 and "seed 13:" in fit["notes"] and "seed 2:" not in fit["notes"]
+
+
+def test_records_read_from_json_hold_arrays_and_give_the_same_summary(tmp_path):
+    """read_records turns the profile's lists into float arrays (null -> NaN, ragged lists left as
+    read); the summary of the records read back is the summary of the records as written."""
+    import numpy as np
+
+    from kappamap.phasemap import read_records
+
+    records = _records()
+    records[0]["profile"]["d_r"][-1] = None  # a shell without a mean, as json writes NaN
+    records[1]["profile"]["ragged"] = [[1.0], [1.0, 2.0]]
+    paths = []
+    for i, record in enumerate(records):
+        paths.append(tmp_path / f"{i}" / "result.json")
+        paths[-1].parent.mkdir()
+        paths[-1].write_text(json.dumps({k: v for k, v in record.items() if k != "run_dir"}))
+    read = read_records(paths)
+    assert [r["run_dir"] for r in read] == [str(p.parent) for p in paths]
+    profile = read[0]["profile"]
+    n = len(profile["r"])
+    assert all(isinstance(profile[k], np.ndarray) and profile[k].dtype == float and profile[k].shape == (n,)
+               for k in ("r", "r_mean", "r_std", "d_r", "d_r_sem", "count"))
+    assert profile["d_r_cov"].shape == (n, n) and np.isnan(profile["d_r"][-1])
+    assert read[1]["profile"]["ragged"] == [[1.0], [1.0, 2.0]]
+    for record, path in zip(records, paths):  # run_dir: the directory a record was read from
+        record["run_dir"] = str(path.parent)
+    records[0]["profile"]["d_r"][-1] = float("nan")
+    xr.testing.assert_identical(build_summary(read), build_summary(records))

@@ -273,12 +273,37 @@ def _modified(r: NDArray, q: NDArray, R: float) -> NDArray:
     return out
 
 
+def _series_elements(abs_k2: NDArray, delta2: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
+    """Row and column indices of the elements of ``rows`` with ``abs_k2[row] * delta2[col] <= Z_SERIES``."""
+    if not len(rows):
+        return rows, rows
+    order = np.argsort(delta2, kind="stable")
+    with np.errstate(divide="ignore"):
+        limit = Z_SERIES / abs_k2[rows] * (1.0 + 1e-9)
+    counts = np.searchsorted(delta2[order], limit, side="right")
+    total = int(counts.sum())
+    if not total:
+        return rows[:0], rows[:0]
+    starts = np.cumsum(counts) - counts
+    cand_rows = np.repeat(rows, counts)
+    cand_cols = order[np.arange(total) - np.repeat(starts, counts)]
+    keep = abs_k2[cand_rows] * delta2[cand_cols] <= Z_SERIES
+    return cand_rows[keep], cand_cols[keep]
+
+
+TABLE_BLOCK = 16384
+"""Elements per block of rows of :func:`_basis_rows` (128 KiB per temporary)."""
+
+
 def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
     """:func:`screened_basis` of every ``k2`` (rows) at every ``r`` (columns), shape (m, n).
 
     The same branches as the general path, evaluated row-wise (all radii of a
     row at once) and patched with the series where ``|z| <= Z_SERIES``:
-    whole-row slices instead of element masks over the table.
+    whole-row slices instead of element masks over the table.  The closed forms of a
+    large table are made in blocks of rows of about :data:`TABLE_BLOCK` elements, so that
+    their temporaries stay in the processor's cache (twice as fast for the grid of a joint
+    fit; the same values).
     """
     out = np.empty((len(k2), len(r)), dtype=float)
     delta = R - r
@@ -286,22 +311,26 @@ def _basis_rows(r: NDArray, k2: NDArray, R: float) -> NDArray:
     # |z| = |k2| delta^2 exactly; a row whose every |z| is within Z_SERIES is all series
     abs_k2 = np.abs(k2)
     closed = abs_k2 * delta2.max() > Z_SERIES
-    pos, neg = closed & (k2 > 0), closed & (k2 < 0)
+    step = max(1, TABLE_BLOCK // max(len(r), 1))
     with np.errstate(all="ignore"):
-        if pos.any():
-            out[pos] = _oscillatory(r[None, :], delta[None, :], np.sqrt(k2[pos])[:, None], R)
-        if neg.any():
-            out[neg] = _modified(r[None, :], np.sqrt(-k2[neg])[:, None], R)
+        for rows, closed_form in (
+                (np.flatnonzero(closed & (k2 > 0)), lambda k: _oscillatory(r[None, :], delta[None, :], k, R)),
+                (np.flatnonzero(closed & (k2 < 0)), lambda k: _modified(r[None, :], k, R))):
+            for i in range(0, len(rows), step):
+                block = rows[i:i + step]
+                # contiguous rows (the grid's) are written as a slice, no gather
+                target = slice(block[0], block[-1] + 1) if block[-1] - block[0] == len(block) - 1 else block
+                out[target] = closed_form(np.sqrt(np.abs(k2[block]))[:, None])
     r2, delta3, r_r_delta = r**2, delta**3, r * R * delta
     if not closed.all():  # whole rows of series: dense, the same arithmetic as the patch below
         k2_ser = k2[~closed]
         out[~closed] = _series_branch(np.multiply.outer(-k2_ser, delta2), _series_scale(k2_ser, R)[:, None],
                                       r2, delta3, r_r_delta)
-    # the other rows' series elements: z, the scale and the radial factors only where it is used
-    ser = np.multiply.outer(abs_k2[closed], delta2) <= Z_SERIES
-    if ser.any():
-        rows, cols = np.nonzero(ser)
-        rows = np.flatnonzero(closed)[rows]
+    # the other rows' series elements: z, the scale and the radial factors only where it is used.
+    # They are each row's smallest delta^2, found in the sorted delta^2 (candidates with a margin,
+    # then the exact test |k2| delta^2 <= Z_SERIES) instead of a test over the whole table
+    rows, cols = _series_elements(abs_k2, delta2, np.flatnonzero(closed))
+    if len(rows):
         z = -k2[rows] * delta2[cols]
         out[rows, cols] = _series_branch(z, _series_scale(k2, R)[rows], r2[cols], delta3[cols], r_r_delta[cols])
     return out

@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import multiprocessing
+import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -832,10 +833,33 @@ def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
     records = []
     with cyclic_gc_paused():
         for path in paths:
-            record = json.loads(Path(path).read_bytes())  # bytes: JSON is UTF-8, no text-layer decoding
-            record.setdefault("run_dir", str(Path(path).parent))  # where its files are, for the report
+            path = os.fspath(path)  # plain strings: pathlib's parsing cost a quarter of the reading
+            with open(path, "rb") as f:  # bytes: JSON is UTF-8, no text-layer decoding
+                record = json.loads(f.read())
+            record.setdefault("run_dir", os.path.dirname(path) or ".")  # where its files are, for the report
+            _profile_arrays(record)
             records.append(record)
     return records
+
+
+def _profile_arrays(record: dict[str, Any]) -> None:
+    """The record's per-shell profile lists as float arrays, in place (``null`` becomes NaN).
+
+    A list of Python floats costs about four times the memory of an array, and a forked
+    worker that reads it writes to every page it touches (reference counts), so the
+    records of 10^4 runs would be copied into every worker of :func:`fit_points`.
+    """
+    profile = record.get("profile")
+    if not isinstance(profile, dict):
+        return
+    for name, value in profile.items():
+        if isinstance(value, list):
+            try:
+                array = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                continue  # not numbers: left as read, for the checks downstream to name
+            if array.ndim in (1, 2):
+                profile[name] = array
 
 
 def write_netcdf(ds: xr.Dataset, path: str | Path) -> None:
