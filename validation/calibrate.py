@@ -53,7 +53,7 @@ from kappamap.models import classical_basis
 from kappamap.profile import DEFAULT_WALL_EXCLUSION, profile_from_radial, radial_displacement
 from kappamap.shellnoise import DEFAULT_CORRECTION, ERROR_MODEL, SPECTRAL_CORRECTION, variance_factor
 from kappamap.surrogates import (DEFAULT_RADIAL_BLOCK, SECTOR_DIRECTIONS, classical_truth, clean_residual,
-                                 screened_truth, sector_index, surrogate)
+                                 screened_truth, sector_index, shell_mean_radius, surrogate)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import command_line, find_runs, git_commit, point_label, point_of, write_results  # noqa: E402
@@ -307,12 +307,7 @@ def choose_matched_cleaning(runs: list[dict], candidates: tuple[int, ...], scale
         run["residual"][~np.isfinite(run["_residuals"][a])] = np.nan
         run["sur_var_plain"] = run.pop("_sur_var")
         if scaled_check:
-            rd, edges = run["rd"], run["edges"]
-            idx = np.searchsorted(edges, rd.r, side="right") - 1
-            ok = (idx >= 0) & (idx < len(edges) - 1)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                r_mean = (np.bincount(idx[ok], weights=rd.r[ok], minlength=len(edges) - 1)
-                          / np.bincount(idx[ok], minlength=len(edges) - 1))
+            r_mean = shell_mean_radius(run["rd"].r, run["edges"])  # as surrogate() scales them
             run["sur_var"] = run["sur_var_plain"] * variance_factor(r_mean / run["r_out"], SPECTRAL_CORRECTION)
         else:
             run["sur_var"] = None

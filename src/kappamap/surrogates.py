@@ -44,7 +44,7 @@ from kappamap.profile import RadialDisplacement
 from kappamap.shellnoise import real_harmonics, variance_factor
 
 __all__ = ["SECTOR_DIRECTIONS", "sector_index", "classical_amplitude", "clean_residual", "surrogate",
-           "DEFAULT_RADIAL_BLOCK", "DEFAULT_L_REMOVE"]
+           "shell_mean_radius", "DEFAULT_RADIAL_BLOCK", "DEFAULT_L_REMOVE"]
 
 #: highest spherical-harmonic degree removed from the residual per shell before the flips
 #: (see :func:`clean_residual` and docs/error-model.md).
@@ -144,6 +144,29 @@ def clean_residual(rd: RadialDisplacement, r_out: float, edges: NDArray[np.float
     return out, amp
 
 
+def shell_mean_radius(r: NDArray[np.float64], edges: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean radius of the particles in each shell.
+
+    Parameters
+    ----------
+    r : ndarray, shape (n,)
+        Particle radii [lj length].
+    edges : ndarray, shape (n_shells + 1,)
+        Shell edges [lj length]; a shell holds ``edges[k] <= r < edges[k + 1]``.
+
+    Returns
+    -------
+    ndarray, shape (n_shells,)
+        [lj length]; NaN for an empty shell.
+    """
+    idx = np.searchsorted(edges, r, side="right") - 1
+    n_shells = len(edges) - 1
+    inside = (idx >= 0) & (idx < n_shells)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (np.bincount(idx[inside], weights=r[inside], minlength=n_shells)
+                / np.bincount(idx[inside], minlength=n_shells))
+
+
 def _random_rotation(rng: np.random.Generator) -> NDArray[np.float64]:
     q, r = np.linalg.qr(rng.standard_normal((3, 3)))
     q = q * np.sign(np.diag(r))
@@ -213,8 +236,7 @@ def surrogate(
         cnt = np.bincount(idx[inside], minlength=n_shells)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = np.bincount(idx[inside], weights=noise[inside], minlength=n_shells) / cnt
-            r_mean = np.bincount(idx[inside], weights=rd.r[inside], minlength=n_shells) / cnt
-        factor = np.sqrt(variance_factor(r_mean / r_out, shell_mean_factor))
+        factor = np.sqrt(variance_factor(shell_mean_radius(rd.r, edges) / r_out, shell_mean_factor))
         shift = np.where(cnt > 0, (factor - 1.0) * mean, 0.0)
         noise[inside] += shift[idx[inside]]
     d_r = truth(rd.r) + noise
