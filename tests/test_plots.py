@@ -128,3 +128,24 @@ def test_log_axes_spanning_about_a_decade_have_readable_minor_labels():
         for i, a in enumerate(boxes):
             for b in boxes[i + 1:]:
                 assert not a.overlaps(b), "tick labels overlap"
+
+
+def test_crossover_curves_are_told_apart_and_never_wear_a_class_colour():
+    # the size study's 20 curves: each curve's marker and colour pair is its own, no curve colour is a
+    # class colour (a purple curve read as "fast-decay" by the class legend), and the class legend
+    # sits on the kappa panel, where the marker fill is the class
+    from pathlib import Path
+
+    from matplotlib.colors import to_rgba
+
+    from kappamap.report import RESPONSE_COLOURS, crossover_figure
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "size-scaling"
+    fig = crossover_figure(xr.open_dataset(folder / "phase_map_summary.nc"))
+    ax_kappa, _, ax_frac = fig.axes[:3]
+    curves = [(to_rgba(line.get_color()), line.get_marker()) for line in ax_frac.get_lines() if line.get_label()[:2] == "N "]
+    assert len(curves) == 20 and len(set(curves)) == 20
+    class_colours = {to_rgba(c) for c in RESPONSE_COLOURS.values()}
+    assert not {colour for colour, _ in curves} & class_colours
+    assert "class" in ax_kappa.get_legend().get_title().get_text()
+    assert [t.get_text() for t in ax_frac.get_legend().get_texts()][0].startswith("N ")

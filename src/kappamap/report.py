@@ -99,6 +99,10 @@ CLASSIFICATION_RULE = classification_rule()
 
 RESPONSE_NAMES = {code: name for name, code in RESPONSE_CODES.items()}
 RESPONSE_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "0.6", 3: "tab:purple"}
+#: colours of the curves of the crossover figure: none of them a class colour, so that a curve's
+#: markers are never read as a class; 7 colours against 8 markers, so that no two of 56 curves
+#: share both
+CURVE_COLOURS = ("tab:orange", "tab:green", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "k")
 
 
 def _label(value: float) -> str:
@@ -381,7 +385,8 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
     One curve per (N, k_n, drag ratio, inflation): k_n sets the contact damping
     ratio (given in the legend), the packing fraction sets P/k_n.  Panels: the
     joint-fit kappa [1/lj length] with its profile-likelihood interval, marker
-    colour the class; the joint-fit delta BIC; the fraction of seeds classified
+    fill the class and edge the curve (curve colours are never class colours); the
+    joint-fit delta BIC; the fraction of seeds classified
     anomalous with the fitted logistic curve and the crossover P*/k_n (band: its
     bootstrap interval; an arrow marks an open end).
     """
@@ -403,8 +408,8 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
                  + (f", drag {drag:g}" if len(summary.drag_ratio) > 1 else ""))
         x = rows["pressure_over_k_n"].to_numpy()
         marker = markers[index % len(markers)]
-        line = ax_kappa.plot(x, rows["kappa"], "-", lw=0.8, alpha=0.6, label=label)[0]
-        colour = line.get_color()
+        colour = CURVE_COLOURS[index % len(CURVE_COLOURS)]
+        ax_kappa.plot(x, rows["kappa"], "-", color=colour, lw=0.8, alpha=0.6)
         for _, row in rows.iterrows():
             code = int(row["response"]) if np.isfinite(row["response"]) else 2
             lo, hi = row["kappa"] - row["kappa_lo"], row["kappa_hi"] - row["kappa"]
@@ -412,7 +417,7 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
                               fmt=marker, ms=6, mfc=RESPONSE_COLOURS.get(code, "0.6"), mec=colour, ecolor=colour,
                               capsize=2)
         ax_bic.plot(x, rows["delta_bic"], marker + "-", color=colour, ms=5, lw=0.8)
-        ax_frac.plot(x, rows["anomalous_fraction"], marker, color=colour, ms=6)
+        ax_frac.plot(x, rows["anomalous_fraction"], marker, color=colour, ms=6, label=label)
         star = summary.sel(n_atoms=n_atoms, k_n=k_n, drag_ratio=drag, inflation=infl)
         p_star, slope = float(star.p_star), float(star.p_star_slope)
         if np.isfinite(p_star):
@@ -435,11 +440,12 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
     ax_bic.set_ylabel("delta BIC of the joint fit [dimensionless]")
     ax_frac.set_ylabel("fraction of seeds anomalous [dimensionless]")
     ax_frac.set_ylim(-0.05, 1.05)
-    ax_kappa.legend(fontsize=7)
-    ax_bic.legend(fontsize=7)
+    # the class legend goes where the fill is the class (kappa), the curves' where the markers are theirs
     handles = [ax_kappa.plot([], [], "o", mfc=c, mec="k", ls="")[0] for c in RESPONSE_COLOURS.values()]
-    ax_frac.legend(handles, [RESPONSE_NAMES[c] for c in RESPONSE_COLOURS], fontsize=7, title="marker fill: class",
-                   title_fontsize=7, loc="center right")
+    ax_kappa.legend(handles, [RESPONSE_NAMES[c] for c in RESPONSE_COLOURS], fontsize=7,
+                    title="marker fill: class; edge: curve", title_fontsize=7)
+    ax_bic.legend(fontsize=7)
+    ax_frac.legend(fontsize=7, title="curve (marker and line)", title_fontsize=7)
     fig.suptitle("Crossover along the pressure: dashed line and band = P*/k_n where the fitted anomalous "
                  "fraction crosses one half, with its bootstrap interval over seeds")
     return fig
