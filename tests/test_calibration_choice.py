@@ -150,14 +150,15 @@ def test_matched_cleaning_without_a_bracket_takes_the_closest_degree():
     assert parse_l_remove("match") == (1, 2, 3, 4)
 
 
-@pytest.mark.parametrize("n_atoms", [2000, 10000, 20000])
-def test_committed_matched_cleanings_are_the_same_in_both_scripts(n_atoms):
+@pytest.mark.parametrize("name", ["replica_n2000", "replica_n5000", "replica2_n5000", "replica_n10000",
+                                  "replica_n20000"])
+def test_committed_matched_cleanings_are_the_same_in_both_scripts(name):
     # the random-check choice ('auto') differed between calibrate.py and calibrate_joint.py on the
     # same runs (N = 10000); the matched one is a property of the runs, so the two files must agree
     import json
     results = REPO / "validation" / "results"
-    single = json.loads((results / f"calibration_match_replica_n{n_atoms}.json").read_text())
-    joint = json.loads((results / f"calibration_joint_match_replica_n{n_atoms}.json").read_text())
+    single = json.loads((results / f"calibration_match_{name}.json").read_text())
+    joint = json.loads((results / f"calibration_joint_match_{name}.json").read_text())
     assert "--l-remove match" in single["command"] and "--l-remove match" in joint["command"]
     assert single["l_remove"] == joint["l_remove"]
     assert single["l_remove_choice"]["median_surrogate_over_seed"] == joint["l_remove_choice"]["median_surrogate_over_seed"]

@@ -53,14 +53,14 @@ CALIBRATION_SET = {
 }
 
 
-def replica_set(n_atoms: int) -> dict:
-    """The new packings' files at one size (the options of the first set's, ``*_replica_n<N>``)."""
-    return {"error_model": f"seed_scatter_by_n_replica_n{n_atoms}.json",
-            "single_surrogates": f"calibration_replica_n{n_atoms}.json",
-            "single_seed_scatter": f"coverage_replica_n{n_atoms}.json",
-            "joint_surrogates": f"calibration_joint_replica_n{n_atoms}.json",
-            "joint_seed_scatter": f"coverage_replica_n{n_atoms}.json",
-            "median_centre": f"coverage_joint_median_replica_n{n_atoms}.json"}
+def replica_set(n_atoms: int, name: str = "replica") -> dict:
+    """The new packings' files at one size (the options of the first set's, ``*_<name>_n<N>``)."""
+    return {"error_model": f"seed_scatter_by_n_{name}_n{n_atoms}.json",
+            "single_surrogates": f"calibration_{name}_n{n_atoms}.json",
+            "single_seed_scatter": f"coverage_{name}_n{n_atoms}.json",
+            "joint_surrogates": f"calibration_joint_{name}_n{n_atoms}.json",
+            "joint_seed_scatter": f"coverage_{name}_n{n_atoms}.json",
+            "median_centre": f"coverage_joint_median_{name}_n{n_atoms}.json"}
 
 
 def size_study_set(n_atoms: int) -> dict:
@@ -79,7 +79,8 @@ SIZES = {
     4000: (("calibration set (master seed 2022)", CALIBRATION_SET, "seed-scatter-n4000"),
            ("new packings (master seed 2026)", replica_set(4000), "seed-scatter-n4000-replica")),
     5000: (("size study (seeds 1-6)", size_study_set(5000), "size-scaling"),
-           ("new packings (seeds 101-108)", replica_set(5000), "size-n5000-replica")),
+           ("new packings (seeds 101-108)", replica_set(5000), "size-n5000-replica"),
+           ("new packings, second set (seeds 201-208)", replica_set(5000, "replica2"), "size-n5000-replica2")),
     10000: (("size study (seeds 1-4)", size_study_set(10000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
     20000: (("size study (seeds 1-6)", size_study_set(20000), "size-scaling"),
@@ -198,7 +199,7 @@ def table(sets: dict) -> list[str]:
 
 
 def build(n_atoms: int, results: Path = RESULTS, docs: Path = DOCS) -> dict:
-    """Both sets of one size, as the results file holds them."""
+    """Every set of one size, as the results file holds them."""
     return {label: {**rates(files, results, n_atoms), "real": real_classes(docs / folder, n_atoms),
                     "map": shown_path(docs / folder)}
             for label, files, folder in SIZES[n_atoms]}
