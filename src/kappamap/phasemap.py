@@ -828,7 +828,10 @@ def cyclic_gc_paused() -> Iterator[None]:
 def read_records(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
     """Read result records (JSON) from ``paths``, each with ``run_dir``, the directory it was read from.
 
-    The cyclic garbage collector is paused while parsing (:func:`cyclic_gc_paused`).
+    The lists of numbers of each record's ``profile`` (``r``, ``d_r``, ``d_r_sem``,
+    ``count``, ``d_r_cov``, ...) become float arrays of shape (n_shells,) or
+    (n_shells, n_shells), ``null`` NaN.  The cyclic garbage collector is paused while
+    parsing (:func:`cyclic_gc_paused`).
     """
     records = []
     with cyclic_gc_paused():
