@@ -11,7 +11,7 @@ the pooled seed variance over the stated variance and the per-seed pulls
 seed scatter (false anomalous on classical truth, power, coverage of the kappa interval,
 the threshold scan, the median-centred diagnostic) and the real runs' classes
 (``phase_map.nc``, ``phase_map_summary.nc``).  Nothing is refitted here; every number is
-read from the two sets of results files.
+read from the sets' results files (two or more per size).
 
 Run (writes validation/results/replica_n<N>.json, prints the table):
 
