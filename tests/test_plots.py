@@ -149,3 +149,34 @@ def test_crossover_curves_are_told_apart_and_never_wear_a_class_colour():
     assert not {colour for colour, _ in curves} & class_colours
     assert "class" in ax_kappa.get_legend().get_title().get_text()
     assert [t.get_text() for t in ax_frac.get_legend().get_texts()][0].startswith("N ")
+
+
+def test_ratio_panel_shows_every_point_or_marks_it_off_scale():
+    """The d_r / d_classical limits take in every point's central value (curves sampled far more
+    densely must not push the points out); only a far outlier is drawn as a triangle on the edge."""
+    from matplotlib.figure import Figure
+
+    from kappamap.plots import set_ratio_limits
+
+    r = np.arange(1.0, 11.0)
+    values = np.array([0.5, 0.9, 2.6, -0.3, 1.2, -0.9, 1.7, 0.8, 1.1, 400.0])  # last: next to a node
+    fig = Figure()
+    ax = fig.subplots()
+    ax.errorbar(r, values, yerr=np.full(r.shape, 3.0), fmt="o")
+    ax.plot(np.linspace(1, 11, 400), np.linspace(0.8, 1.45, 400))  # a screened/classical curve
+    ax.axhline(1.0)
+    off = set_ratio_limits(ax)
+    lo, hi = ax.get_ylim()
+    assert off == 1
+    assert lo <= values[:-1].min() and hi >= values[:-1].max()  # every other marker in view
+    assert hi < 10  # the outlier does not stretch the axis
+    edge = [line for line in ax.get_lines() if line.get_marker() == "^"]
+    assert len(edge) == 1 and edge[0].get_xdata()[0] == r[-1] and edge[0].get_ydata()[0] == hi
+    # without an outlier nothing is marked, and the curve stays in view too
+    fig2 = Figure()
+    ax2 = fig2.subplots()
+    ax2.errorbar(r[:3], [1.0, 1.05, 0.95], yerr=[0.01] * 3, fmt="o")
+    ax2.plot([1, 11], [0.7, 1.6])
+    assert set_ratio_limits(ax2) == 0
+    lo2, hi2 = ax2.get_ylim()
+    assert lo2 <= 0.7 and hi2 >= 1.6

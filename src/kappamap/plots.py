@@ -20,6 +20,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.container import ErrorbarContainer
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
@@ -146,20 +147,65 @@ def _dress(axes: Sequence[Axes], r_out: float, error_note: str) -> None:
     ax_res.set_title(f"residuals: classical (blue), screened (red){error_note}", fontsize=9)
     ax_ratio.set_ylabel("d_r / d_classical [dimensionless]")
     ax_ratio.set_title("relative to the classical fit (classical = 1)", fontsize=9)
-    ax_ratio.set_ylim(*_robust_limits(ax_ratio))
+    set_ratio_limits(ax_ratio)
     ax_r2.set_ylabel("r² d_r [lj length³]")
     ax_r2.set_title("r² d_r (classical: A (r_out³ - r³))", fontsize=9)
 
 
-def _robust_limits(ax: Axes) -> tuple[float, float]:
-    """y-limits of a ratio panel that ignore points blown up near a node of d_classical."""
-    ys = np.concatenate([np.asarray(line.get_ydata(), float) for line in ax.get_lines()] or [np.array([1.0])])
-    ys = ys[np.isfinite(ys)]
-    if not len(ys):
-        return 0.0, 2.0
-    lo, hi = np.percentile(ys, [3, 97])
-    pad = 0.15 * max(hi - lo, 0.2)
-    return float(min(lo, 1.0) - pad), float(max(hi, 1.0) + pad)
+#: a ratio-panel point further than this many robust standard deviations from the points'
+#: median is drawn off scale (a triangle at the edge) instead of stretching the axis
+OFF_SCALE_SIGMAS = 8.0
+
+
+def set_ratio_limits(ax: Axes) -> int:
+    """y-limits of a ``d_r / d_classical`` panel that hide no data point without cause.
+
+    The limits take in every curve of the panel (the line at 1 included) and the
+    central value of every point drawn with ``errorbar``; error bars may run past
+    them.  A point further than :data:`OFF_SCALE_SIGMAS` robust standard
+    deviations (1.4826 median absolute deviations, at least 0.05) from the
+    points' median, as next to a node of ``d_classical``, is left out of the
+    limits and drawn as a triangle on the edge it lies beyond, so none is lost.
+
+    Returns
+    -------
+    int
+        The number of points drawn off scale.
+    """
+    data_lines, skip = [], set()
+    for container in ax.containers:
+        if isinstance(container, ErrorbarContainer):
+            data, caps, _ = container.lines
+            if data is not None:
+                data_lines.append(data)
+                skip.add(data)
+            skip.update(caps)
+    curves = [np.asarray(line.get_ydata(), float) for line in ax.get_lines() if line not in skip]
+    curve_y = np.concatenate(curves + [np.array([1.0])])
+    curve_y = curve_y[np.isfinite(curve_y)]
+    points = [(np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float), line.get_color())
+              for line in data_lines]
+    all_y = np.concatenate([y for _, y, _ in points] + [np.empty(0)])
+    all_y = all_y[np.isfinite(all_y)]
+    if all_y.size:
+        centre = float(np.median(all_y))
+        scale = max(1.4826 * float(np.median(np.abs(all_y - centre))), 0.05)
+        fence = (centre - OFF_SCALE_SIGMAS * scale, centre + OFF_SCALE_SIGMAS * scale)
+    else:
+        fence = (-np.inf, np.inf)
+    shown = all_y[(all_y >= fence[0]) & (all_y <= fence[1])]
+    lo, hi = float(np.min(np.concatenate([curve_y, shown]))), float(np.max(np.concatenate([curve_y, shown])))
+    pad = 0.08 * max(hi - lo, 0.2)
+    lo, hi = lo - pad, hi + pad
+    ax.set_ylim(lo, hi)
+    off = 0
+    for x, y, colour in points:
+        for beyond, edge, marker in ((y < fence[0], lo, "v"), (y > fence[1], hi, "^")):
+            if beyond.any():
+                ax.plot(x[beyond], np.full(int(beyond.sum()), edge), ls="none", marker=marker, ms=6,
+                        color=colour, clip_on=False, zorder=5, label=None if off else "off scale")
+                off += int(beyond.sum())
+    return off
 
 
 def _fit_text(fit: FitResult | Mapping[str, Any]) -> str:

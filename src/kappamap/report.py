@@ -18,7 +18,7 @@ from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P
 from .fit.heterogeneity import P_SEEDS_DISAGREE
 from .fit.search import shell_basis
 from .phasemap import RESPONSE_CODES
-from .plots import _robust_limits
+from .plots import set_ratio_limits
 
 
 def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
@@ -214,7 +214,7 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
         ax_ratio.axhline(1.0, color="tab:blue", lw=1.0, label="classical")
         ax_res.axhspan(-1, 1, color="0.9", zorder=0)
         ax_res.axhline(0.0, color="0.5", lw=0.5)
-        ax_ratio.set_ylim(*_robust_limits(ax_ratio))
+        set_ratio_limits(ax_ratio)
         for ax in (ax_ratio, ax_res):
             ax.set_xlabel("r [lj length]", fontsize=8)
             ax.set_xlim(0, r_out * 1.02 if np.isfinite(r_out) else None)
