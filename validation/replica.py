@@ -15,7 +15,7 @@ read from the sets' results files (two or more per size).
 
 Run (writes validation/results/replica_n<N>.json, prints the table):
 
-    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 5000, 10000, 20000
+    .venv/bin/python validation/replica.py --n-atoms 4000     # or 2000, 5000, 10000, 20000, 42876
 
 after the new runs' results files (``*replica_n<N>.json``) and their map (the folder in
 :data:`SIZES`, under ``docs/results``) are made as ``validation/results/README.md`` lists.
@@ -85,6 +85,9 @@ SIZES = {
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
     20000: (("size study (seeds 1-6)", size_study_set(20000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(20000), "size-n20000-replica")),
+    # the paper's size: the new set has the soft case alone (4 seeds), the size study both cases
+    42876: (("size study (seeds 1-8 of both cases)", size_study_set(42876), "size-scaling"),
+            ("new packings, soft case (seeds 101-104)", replica_set(42876), "size-n42876-replica")),
 }
 REPLICA_SET = replica_set(4000)
 WALL_EXCLUSION = "1.4"
