@@ -5,7 +5,8 @@ classical truth anomalous and how often its kappa interval covers an injected tr
 Those numbers are read from the committed validation results (never typed by hand):
 for a single run and for the joint fit of a point's seeds, at N = 4000 (the damped-MD
 seed-scatter sweep) and at the paper's size N = 42876, on both kinds of real-noise
-nulls (surrogates and the seed scatter), and the rule on Gaussian nulls at every N.
+nulls (surrogates and the seed scatter), at N = 42876 also on surrogates of new packings
+(out of sample), and the rule on Gaussian nulls at every N.
 
 Run after regenerating any of the files below (``tests/test_calibration_summary.py``
 fails while the package's copy differs from what this script makes):
@@ -32,6 +33,15 @@ SOURCES = {
                           "seed_scatter_joint"),
     ("joint fit", 42876): ("calibration_joint_n42876.json", "coverage_joint_n42876.json", "seed_scatter_joint"),
 }
+
+#: (rule, N) -> surrogates of new packings the rules never saw, cleaned to match their seeds' noise
+#: (``--l-remove match``): the out-of-sample check beside the sets above
+NEW_PACKINGS = {
+    ("single run", 42876): "calibration_match_replica_n42876.json",
+    ("joint fit", 42876): "calibration_joint_match_replica_n42876.json",
+}
+#: what the report calls those nulls (docs/results/size-n42876-replica)
+NEW_PACKINGS_LABEL = "surrogates of 4 new packings of the soft case (out of sample)"
 
 
 def _count(entry: dict) -> dict:
@@ -64,6 +74,10 @@ def build(results: Path = RESULTS) -> dict:
         rules.setdefault(rule, {})[str(n_atoms)] = {"surrogates": _surrogates(sur),
                                                    "seed_scatter": _seed_scatter(seed[key])}
         sources[sur_file], sources[seed_file] = sur.get("commit"), seed.get("commit")
+    for (rule, n_atoms), new_file in NEW_PACKINGS.items():
+        new = load(new_file)
+        rules[rule][str(n_atoms)]["surrogates_new_packings"] = {**_surrogates(new), "label": NEW_PACKINGS_LABEL}
+        sources[new_file] = new.get("commit")
     gauss = load("gaussian_nulls.json")["sizes"]
     gaussian = {n: {"false_anomalous": _count(row["classical"]["anomalous"]),
                     "coverage": {k: _count(row[f"kappa={k}"]["coverage"]) for k in KAPPAS}}

@@ -51,7 +51,8 @@ def load_calibration() -> dict:
     Made by ``validation/calibration_summary.py`` from the committed validation results:
     counts of false "anomalous" calls on classical truth, of detections and of covering
     kappa intervals, for a single run and a joint fit at N = 4000 and 42876, on surrogates
-    and on the seed scatter, and for a single run on Gaussian nulls at every N.
+    and on the seed scatter (at N = 42876 also on surrogates of new packings), and for a
+    single run on Gaussian nulls at every N.
     """
     return json.loads(resources.files("kappamap").joinpath("data/calibration.json").read_text())
 
@@ -64,20 +65,27 @@ def _rate(entry: dict) -> str:
     return f"{100 * entry['count'] / entry['n']:.0f} %"
 
 
+#: the kinds of nulls of the calibration file, as the report's table names them
+NULL_KINDS = (("surrogates", "surrogates"), ("seed_scatter", "seed scatter"),
+              ("surrogates_new_packings", "surrogates of new packings (out of sample)"))
+
+
 def calibration_table(cal: dict) -> str:
     """The rules' measured error rates as an HTML table (numbers from :func:`load_calibration`).
 
-    One row per rule, system size and kind of null: false "anomalous" calls on classical
-    truth, and the detections and covering kappa intervals at kappa = 0.3, 0.5, 0.8 per lj
-    length; then a line on the Gaussian nulls.
+    One row per rule, system size and kind of null (:data:`NULL_KINDS`, those the file has):
+    false "anomalous" calls on classical truth, and the detections and covering kappa
+    intervals at kappa = 0.3, 0.5, 0.8 per lj length; then a line on the Gaussian nulls.
     """
     kappas = ("0.3", "0.5", "0.8")
     rows = []
     for rule in ("single run", "joint fit"):
         for n_atoms, at in sorted(cal["rules"][rule].items(), key=lambda kv: int(kv[0])):
-            for kind, label in (("surrogates", "surrogates"), ("seed_scatter", "seed scatter")):
+            for kind, label in NULL_KINDS:
+                if kind not in at:
+                    continue
                 e = at[kind]
-                cells = [rule, n_atoms, label, _pct(e["false_anomalous"]),
+                cells = [rule, n_atoms, e.get("label", label), _pct(e["false_anomalous"]),
                          " / ".join(_rate(e["power"][k]) for k in kappas),
                          " / ".join(_rate(e["coverage"][k]) for k in kappas)]
                 rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
