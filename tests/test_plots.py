@@ -180,3 +180,31 @@ def test_ratio_panel_shows_every_point_or_marks_it_off_scale():
     assert set_ratio_limits(ax2) == 0
     lo2, hi2 = ax2.get_ylim()
     assert lo2 <= 0.7 and hi2 >= 1.6
+
+
+def test_narrow_log_axes_label_ticks_with_plain_numbers_that_are_the_tick_positions():
+    # the N = 42876 replica's pressures span 5 %: matplotlib's log labels were "3.55 x 10^-1"
+    from pathlib import Path
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from kappamap.report import kappa_scatter_figure
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "size-n42876-replica"
+    fig = kappa_scatter_figure(xr.open_dataset(folder / "phase_map.nc"), xr.open_dataset(folder / "phase_map_summary.nc"))
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for ax in fig.axes[:2]:  # pressure and damping ratio: log axes
+        assert ax.get_xscale() == "log"
+        lo, hi = ax.get_xlim()
+        labels = [t for t in ax.get_xticklabels(minor=True) + ax.get_xticklabels()
+                  if t.get_text() and lo <= t.get_position()[0] <= hi]
+        assert len(labels) >= 3
+        for t in labels:
+            assert "times" not in t.get_text() and "^" not in t.get_text()
+            assert float(t.get_text()) == pytest.approx(t.get_position()[0], rel=1e-3)
+        boxes = [t.get_window_extent(renderer) for t in labels]
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                assert not a.overlaps(b), "tick labels overlap"

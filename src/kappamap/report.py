@@ -285,10 +285,25 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
     return fig
 
 
+#: a log axis spanning less than this ratio gets plain decimal tick labels ("0.355", not
+#: "3.55 x 10^-1"): within a fraction of a decade every label is a minor one
+NARROW_LOG_SPAN = 3.0
+
+
 def _log_x(ax) -> None:
-    """Log x axis whose minor-tick labels (drawn when it spans about a decade) do not overlap."""
+    """Log x axis whose minor-tick labels (drawn when it spans about a decade or less) do not overlap.
+
+    Call it after the data are drawn: the labels depend on the axis' span.
+    """
+    from matplotlib.ticker import FuncFormatter
+
     ax.set_xscale("log")
     ax.tick_params(axis="x", which="minor", labelsize=6, labelrotation=45)
+    lo, hi = ax.get_xlim()
+    if lo > 0 and hi / lo < NARROW_LOG_SPAN:
+        plain = FuncFormatter(lambda value, _pos: f"{value:.4g}")
+        ax.xaxis.set_major_formatter(plain)
+        ax.xaxis.set_minor_formatter(plain)
 
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> None:
