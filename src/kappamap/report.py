@@ -13,6 +13,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
 from .fit.heterogeneity import P_SEEDS_DISAGREE
@@ -295,8 +296,6 @@ def _log_x(ax) -> None:
 
     Call it after the data are drawn: the labels depend on the axis' span.
     """
-    from matplotlib.ticker import FuncFormatter
-
     ax.set_xscale("log")
     ax.tick_params(axis="x", which="minor", labelsize=6, labelrotation=45)
     lo, hi = ax.get_xlim()
