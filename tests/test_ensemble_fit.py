@@ -295,6 +295,34 @@ def test_joint_screening_call_must_not_hinge_on_one_seed():
     assert kept.response == "anomalous" and kept.refused_by == ""
 
 
+@pytest.mark.parametrize("kappa2", [0.0, 0.09, 0.25])
+def test_evidence_only_refit_has_the_full_fits_evidence_and_class(kappa2):
+    """The leave-one-seed-out refits skip the interval, d0 and the agreement test: what they keep is
+    what the full fit computes, value for value."""
+    rng = np.random.default_rng(11)
+    sem = 2e-3 / R
+    cov = correlated_cov(sem)
+    chol = np.linalg.cholesky(cov)
+    mean, r_mean, r_std = shell_moments(kappa2, amp_of(kappa2))
+    profiles = [ProfileInput(r=r_mean, r_spread=r_std, count=COUNT, d_r=mean + chol @ rng.standard_normal(R.shape),
+                             d_r_sem=sem, cov=cov) for _ in range(5)]
+    full = fit_joint(profiles, R_OUT, R_IN, leave_one_seed_out=False, seeds_agree_check=False)
+    quick = fit_joint(profiles, R_OUT, R_IN, leave_one_seed_out=False, seeds_agree_check=False,
+                      evidence_only=True)
+    for name in ("response", "reason", "kappa", "kappa2", "delta_bic", "snr", "chi2_classical", "chi2_screened",
+                 "amplitudes", "error_scale", "kappa_at_bound", "shell_tau2", "dilation_tau2"):
+        assert getattr(quick, name) == getattr(full, name), name
+    assert math.isfinite(full.kappa_hi) and math.isnan(quick.kappa_hi) and math.isnan(quick.d0_err)
+    assert math.isnan(quick.kappa_heterogeneity_p)
+    # and the refits of a full fit are those evidence-only fits
+    checked = fit_joint(profiles, R_OUT, R_IN, seeds_agree_check=False)
+    assert bool(checked.leave_one_seed_out) == (kappa2 > 0.0)  # a screening call is checked seed by seed
+    if checked.leave_one_seed_out:
+        first = fit_joint(profiles[1:], R_OUT, R_IN, leave_one_seed_out=False, seeds_agree_check=False)
+        assert checked.leave_one_seed_out[0] == {"seed": 0, "response": first.response,
+                                                 "delta_bic": first.delta_bic, "kappa": first.kappa}
+
+
 def test_unconverged_and_unjammed_seeds_are_flagged_and_never_fitted():
     """A seed whose relaxation stopped early, or whose packing is not jammed, stays in the map
     with its stop reason and flags but enters neither the joint fit, nor the class fractions,

@@ -218,6 +218,7 @@ def fit_joint(
     radii: str = "physical",
     d_imposed: float | None = None,
     r_out_range: tuple[float, float] = R_OUT_FLOAT_RANGE,
+    evidence_only: bool = False,
     **rule_fields: float,
 ) -> FitResult:
     """Fit all seeds of one parameter point at once: one kappa2, each seed its own errors.
@@ -298,6 +299,12 @@ def fit_joint(
         (floating mode only; None: ``r_in_fit`` is NaN).
     r_out_range : (float, float)
         Range of the fitted ``r_out`` in units of ``r_out`` (floating mode only).
+    evidence_only : bool
+        Only what the class needs (physical radii): the search, both fits, the
+        evidence and the class, with the same values as a full fit; no kappa
+        interval, no d0 and its errors, no test that the seeds agree (their
+        fields stay NaN).  The leave-one-seed-out refits use it: they ask only
+        whether the call survives.
 
     Returns
     -------
@@ -371,6 +378,10 @@ def fit_joint(
         return res
     search = search_kappa(problem, bounds, grid_step)
     scale2 = _fill_fit(res, problem, search, inflate_errors, used)
+    if evidence_only:  # the class depends on the search and the evidence alone
+        _fill_evidence(res, problem, scale2)
+        classify(res, decision)
+        return res
     s_lo, s_hi, at_bound = kappa_interval(problem, search, scale2)
     res.set_kappa_interval(float(s_lo), float(s_hi), at_bound)
     _fill_d0(res, problem, scale2)
@@ -405,13 +416,15 @@ def _check_each_seed(res: FitResult, profiles: Sequence[ProfileInput], used: lis
     (which the full set has passed).  One packing whose deviation from
     the others lies along the model, far beyond its stated errors, can
     otherwise carry the evidence of the whole point (measured on the seed
-    scatter of real runs; docs/fit.md).
+    scatter of real runs; docs/fit.md).  The refits compute only the evidence
+    and the class (``evidence_only``): an anomalous point of n seeds costs
+    n + 1 searches.
     """
     res.leave_one_seed_out = []
     signed = []
     for i in used:
         rest = [p for j, p in enumerate(profiles) if j != i]
-        sub = fit_joint(rest, r_out, r_in, leave_one_seed_out=False, **options)
+        sub = fit_joint(rest, r_out, r_in, leave_one_seed_out=False, evidence_only=True, **options)
         res.leave_one_seed_out.append({"seed": i, "response": sub.response, "delta_bic": sub.delta_bic,
                                        "kappa": sub.kappa})
         signed.append(math.copysign(sub.kappa, sub.kappa2))
