@@ -41,7 +41,7 @@ NEW_PACKINGS = {
     ("joint fit", 42876): "calibration_joint_match_replica_n42876.json",
 }
 #: what the report calls those nulls (docs/results/size-n42876-replica)
-NEW_PACKINGS_LABEL = "surrogates of 4 new packings of the soft case (out of sample)"
+NEW_PACKINGS_LABEL = "surrogates of 8 new packings of the soft case (out of sample)"
 
 
 def _count(entry: dict) -> dict:
