@@ -151,7 +151,7 @@ def test_matched_cleaning_without_a_bracket_takes_the_closest_degree():
 
 
 @pytest.mark.parametrize("name", ["replica_n2000", "replica_n4000", "replica_n5000", "replica2_n5000", "replica_n10000",
-                                  "replica_n20000", "replica_n42876"])
+                                  "replica_n20000", "replica_n42876", "stiff_replica_n42876"])
 def test_committed_matched_cleanings_are_the_same_in_both_scripts(name):
     # the random-check choice ('auto') differed between calibrate.py and calibrate_joint.py on the
     # same runs (N = 10000); the matched one is a property of the runs, so the two files must agree

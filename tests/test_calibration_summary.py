@@ -27,10 +27,13 @@ def test_report_states_the_rates_of_the_calibration_it_is_given():
     joint = cal["rules"]["joint fit"]["42876"]["seed_scatter"]["false_anomalous"]
     assert f"({single['count']} of {single['n']})" in table
     assert f"({joint['count']} of {joint['n']})" in table
-    # header, 2 rules x 2 sizes x 2 kinds of nulls, and the new packings' surrogates of both rules at N = 42876
-    assert table.count("<tr>") == 1 + 2 * 2 * 2 + 2
-    new = cal["rules"]["single run"]["42876"]["surrogates_new_packings"]["false_anomalous"]
-    assert f"({new['count']} of {new['n']})" in table and "new packings" in table
+    # header, 2 rules x 2 sizes x 2 kinds of nulls, and the new packings' surrogates of both rules at
+    # N = 42876, soft and stiff case
+    assert table.count("<tr>") == 1 + 2 * 2 * 2 + 2 * 2
+    for key, case in (("surrogates_new_packings", "soft"), ("surrogates_new_packings_stiff", "stiff")):
+        entry = cal["rules"]["single run"]["42876"][key]
+        new = entry["false_anomalous"]
+        assert f"({new['count']} of {new['n']})" in table and f"new packings of the {case} case" in entry["label"]
     # the numbers follow the data, not the text
     changed = copy.deepcopy(cal)
     changed["rules"]["single run"]["4000"]["surrogates"]["false_anomalous"] = {"count": 7, "n": 100}

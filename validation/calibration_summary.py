@@ -35,13 +35,20 @@ SOURCES = {
 }
 
 #: (rule, N) -> surrogates of new packings the rules never saw, cleaned to match their seeds' noise
-#: (``--l-remove match``): the out-of-sample check beside the sets above
+#: (``--l-remove match``): the out-of-sample checks beside the sets above, one per case, each as
+#: (key in the calibration file, results file, what the report calls those nulls)
 NEW_PACKINGS = {
-    ("single run", 42876): "calibration_match_replica_n42876.json",
-    ("joint fit", 42876): "calibration_joint_match_replica_n42876.json",
+    ("single run", 42876): (
+        ("surrogates_new_packings", "calibration_match_replica_n42876.json",
+         "surrogates of 8 new packings of the soft case (out of sample)"),
+        ("surrogates_new_packings_stiff", "calibration_match_stiff_replica_n42876.json",
+         "surrogates of 8 new packings of the stiff case (out of sample)")),
+    ("joint fit", 42876): (
+        ("surrogates_new_packings", "calibration_joint_match_replica_n42876.json",
+         "surrogates of 8 new packings of the soft case (out of sample)"),
+        ("surrogates_new_packings_stiff", "calibration_joint_match_stiff_replica_n42876.json",
+         "surrogates of 8 new packings of the stiff case (out of sample)")),
 }
-#: what the report calls those nulls (docs/results/size-n42876-replica)
-NEW_PACKINGS_LABEL = "surrogates of 8 new packings of the soft case (out of sample)"
 
 
 def _count(entry: dict) -> dict:
@@ -74,10 +81,11 @@ def build(results: Path = RESULTS) -> dict:
         rules.setdefault(rule, {})[str(n_atoms)] = {"surrogates": _surrogates(sur),
                                                    "seed_scatter": _seed_scatter(seed[key])}
         sources[sur_file], sources[seed_file] = sur.get("commit"), seed.get("commit")
-    for (rule, n_atoms), new_file in NEW_PACKINGS.items():
-        new = load(new_file)
-        rules[rule][str(n_atoms)]["surrogates_new_packings"] = {**_surrogates(new), "label": NEW_PACKINGS_LABEL}
-        sources[new_file] = new.get("commit")
+    for (rule, n_atoms), sets in NEW_PACKINGS.items():
+        for key, new_file, label in sets:
+            new = load(new_file)
+            rules[rule][str(n_atoms)][key] = {**_surrogates(new), "label": label}
+            sources[new_file] = new.get("commit")
     gauss = load("gaussian_nulls.json")["sizes"]
     gaussian = {n: {"false_anomalous": _count(row["classical"]["anomalous"]),
                     "coverage": {k: _count(row[f"kappa={k}"]["coverage"]) for k in KAPPAS}}

@@ -85,9 +85,11 @@ SIZES = {
             ("new packings (seeds 101-108)", replica_set(10000), "size-n10000-replica")),
     20000: (("size study (seeds 1-6)", size_study_set(20000), "size-scaling"),
             ("new packings (seeds 101-108)", replica_set(20000), "size-n20000-replica")),
-    # the paper's size: the new set has the soft case alone (8 seeds), the size study both cases
+    # the paper's size: the new packings of each case are a set of their own (run apart)
     42876: (("size study (seeds 1-8 of both cases)", size_study_set(42876), "size-scaling"),
-            ("new packings, soft case (seeds 101-108)", replica_set(42876), "size-n42876-replica")),
+            ("new packings, soft case (seeds 101-108)", replica_set(42876), "size-n42876-replica"),
+            ("new packings, stiff case (seeds 101-108)", replica_set(42876, "stiff_replica"),
+             "size-n42876-stiff-replica")),
 }
 REPLICA_SET = replica_set(4000)
 WALL_EXCLUSION = "1.4"

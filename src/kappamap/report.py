@@ -68,7 +68,8 @@ def _rate(entry: dict) -> str:
 
 #: the kinds of nulls of the calibration file, as the report's table names them
 NULL_KINDS = (("surrogates", "surrogates"), ("seed_scatter", "seed scatter"),
-              ("surrogates_new_packings", "surrogates of new packings (out of sample)"))
+              ("surrogates_new_packings", "surrogates of new packings (out of sample)"),
+              ("surrogates_new_packings_stiff", "surrogates of new packings of the stiff case (out of sample)"))
 
 
 def calibration_table(cal: dict) -> str:
