@@ -36,18 +36,17 @@ SOURCES = {
 
 #: (rule, N) -> surrogates of new packings the rules never saw, cleaned to match their seeds' noise
 #: (``--l-remove match``): the out-of-sample checks beside the sets above, one per case, each as
-#: (key in the calibration file, results file, what the report calls those nulls)
+#: (key in the calibration file, results file)
 NEW_PACKINGS = {
-    ("single run", 42876): (
-        ("surrogates_new_packings", "calibration_match_replica_n42876.json",
-         "surrogates of 8 new packings of the soft case (out of sample)"),
-        ("surrogates_new_packings_stiff", "calibration_match_stiff_replica_n42876.json",
-         "surrogates of 8 new packings of the stiff case (out of sample)")),
-    ("joint fit", 42876): (
-        ("surrogates_new_packings", "calibration_joint_match_replica_n42876.json",
-         "surrogates of 8 new packings of the soft case (out of sample)"),
-        ("surrogates_new_packings_stiff", "calibration_joint_match_stiff_replica_n42876.json",
-         "surrogates of 8 new packings of the stiff case (out of sample)")),
+    ("single run", 42876): (("surrogates_new_packings", "calibration_match_replica_n42876.json"),
+                            ("surrogates_new_packings_stiff", "calibration_match_stiff_replica_n42876.json")),
+    ("joint fit", 42876): (("surrogates_new_packings", "calibration_joint_match_replica_n42876.json"),
+                           ("surrogates_new_packings_stiff", "calibration_joint_match_stiff_replica_n42876.json")),
+}
+#: what the report calls those nulls (docs/results/size-n42876-replica, size-n42876-stiff-replica)
+NEW_PACKINGS_LABELS = {
+    "surrogates_new_packings": "surrogates of 8 new packings of the soft case (out of sample)",
+    "surrogates_new_packings_stiff": "surrogates of 8 new packings of the stiff case (out of sample)",
 }
 
 
@@ -82,9 +81,9 @@ def build(results: Path = RESULTS) -> dict:
                                                    "seed_scatter": _seed_scatter(seed[key])}
         sources[sur_file], sources[seed_file] = sur.get("commit"), seed.get("commit")
     for (rule, n_atoms), sets in NEW_PACKINGS.items():
-        for key, new_file, label in sets:
+        for key, new_file in sets:
             new = load(new_file)
-            rules[rule][str(n_atoms)][key] = {**_surrogates(new), "label": label}
+            rules[rule][str(n_atoms)][key] = {**_surrogates(new), "label": NEW_PACKINGS_LABELS[key]}
             sources[new_file] = new.get("commit")
     gauss = load("gaussian_nulls.json")["sizes"]
     gaussian = {n: {"false_anomalous": _count(row["classical"]["anomalous"]),
