@@ -83,9 +83,11 @@ PAPER_CASES: tuple[PaperCase, ...] = (
 
 #: FitResult fields of the table, per case and fit mode: (unit, long_name).
 FIT_COLUMNS: dict[str, tuple[str, str]] = {
-    "kappa": ("1 / lj length", "kappa of the joint fit of all seeds of the case"),
-    "kappa_lo": ("1 / lj length", "lower end of the profile-likelihood interval of kappa"),
-    "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of kappa"),
+    "kappa": ("1 / lj length", "sqrt(|kappa2|) of the joint fit of all seeds of the case (the branch is the "
+                               "sign of kappa2)"),
+    "kappa_lo": ("1 / lj length", "lower end of the profile-likelihood interval of sqrt(|kappa2|) (0 when the "
+                                  "kappa2 interval contains 0)"),
+    "kappa_hi": ("1 / lj length", "upper end of the profile-likelihood interval of sqrt(|kappa2|)"),
     "kappa2": ("1 / lj length^2", "signed kappa squared (negative: modified Bessel branch)"),
     "delta_bic": ("dimensionless", "BIC(classical) - BIC(screened), the parameters of the mode counted"),
     "d0": ("lj length", "screened fit at the physical inflated radius (seed-mean amplitude)"),

@@ -52,11 +52,14 @@ COORD_ATTRS: dict[str, tuple[str, str]] = {
 
 # name: (path in the result record, units, long_name)
 VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
-    "kappa": (("fit", "kappa"), "1 / lj length", "screening inverse length sqrt(|kappa2|)"),
+    "kappa": (("fit", "kappa"), "1 / lj length", "sqrt(|kappa2|): the screening inverse length when kappa2 > 0 "
+                                                   "(the branch is the sign of kappa2)"),
     "kappa_err": (("fit", "kappa_err"), "1 / lj length",
                   "half-width of the smallest symmetric error bar holding [kappa_lo, kappa_hi]"),
-    "kappa_lo": (("fit", "kappa_lo"), "1 / lj length", "lower end of the profile-likelihood interval of kappa"),
-    "kappa_hi": (("fit", "kappa_hi"), "1 / lj length", "upper end of the profile-likelihood interval of kappa"),
+    "kappa_lo": (("fit", "kappa_lo"), "1 / lj length", "lower end of the profile-likelihood interval of "
+                 "sqrt(|kappa2|) (0 when the kappa2 interval contains 0)"),
+    "kappa_hi": (("fit", "kappa_hi"), "1 / lj length", "upper end of the profile-likelihood interval of "
+                 "sqrt(|kappa2|)"),
     "likelihood_ratio": (("fit", "likelihood_ratio"), "dimensionless",
                          "(chi2_classical - chi2_screened) / error_scale^2"),
     "error_scale": (("fit", "error_scale"), "dimensionless", "factor the stated errors were scaled up by"),
@@ -388,9 +391,11 @@ ENSEMBLE_SHARED_AMPLITUDE = False
 """Default amplitude model of the joint ensemble fit: one amplitude per seed (see docs/fit.md)."""
 
 ENSEMBLE_FIT_FIELDS: dict[str, tuple[str, str]] = {
-    "kappa": ("1 / lj length", "kappa of the joint fit of all seeds"),
-    "kappa_lo": ("1 / lj length", "lower end of the 68 % interval of the joint kappa (see kappa_interval_method)"),
-    "kappa_hi": ("1 / lj length", "upper end of the 68 % interval of the joint kappa (see kappa_interval_method)"),
+    "kappa": ("1 / lj length", "sqrt(|kappa2|) of the joint fit of all seeds (the branch is the sign of kappa2)"),
+    "kappa_lo": ("1 / lj length", "lower end of the 68 % interval of the joint sqrt(|kappa2|), 0 when the kappa2 "
+                                  "interval contains 0 (see kappa_interval_method)"),
+    "kappa_hi": ("1 / lj length", "upper end of the 68 % interval of the joint sqrt(|kappa2|) "
+                                  "(see kappa_interval_method)"),
     "kappa_jackknife_err": ("1 / lj length", "jackknife standard error of the signed joint kappa over the "
                                              "leave-one-seed-out refits (anomalous and fast-decay calls; else NaN)"),
     "dilation_tau2": ("dimensionless", "between-seed variance of a homogeneous dilation strain, estimated from "
