@@ -45,8 +45,8 @@ from common import command_line, git_commit, point_coordinates, point_label, poi
 
 HERE = Path(__file__).resolve().parent
 #: fit fields kept per fitted side
-FIELDS = ("response", "reason", "delta_bic", "kappa2", "kappa", "kappa_lo", "kappa_hi", "n_seeds_used",
-          "kappa_heterogeneity_p", "shell_scale_max", "error_scale")
+FIELDS = ("response", "reason", "delta_bic", "kappa2", "kappa2_lo", "kappa2_hi", "kappa", "kappa_lo", "kappa_hi",
+          "n_seeds_used", "kappa_heterogeneity_p", "shell_scale_max", "error_scale")
 
 
 def split_at_largest_gap(fractions: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -90,6 +90,20 @@ def split_point(members: list[dict[str, Any]]) -> dict[str, Any]:
         "least": _fit_fields([members[i] for i in least]),
         "most": _fit_fields([members[i] for i in most]),
     }
+
+
+def signed_kappa_text(fit: dict[str, Any]) -> str:
+    """The fit's signed kappa, sign(kappa2) sqrt|kappa2|, and its interval [1/lj length], as text.
+
+    A fit's ``kappa``, ``kappa_lo`` and ``kappa_hi`` are unsigned (sqrt|kappa2|); the signed ends
+    come from ``kappa2_lo`` and ``kappa2_hi``, so a fast-decay fit (kappa2 < 0) reads negative.
+    """
+    def signed(k2: float) -> float:
+        return math.copysign(math.sqrt(abs(k2)), k2)
+
+    text = (f"signed kappa {signed(fit['kappa2']):.3g} [{signed(fit['kappa2_lo']):.3g}, "
+            f"{signed(fit['kappa2_hi']):.3g}] per lj length")
+    return text + (" (kappa2 < 0: fast-decay side)" if fit["kappa2"] < 0 else "")
 
 
 def subset_classes(members: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
@@ -146,8 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         for side in ("all", "least", "most"):
             f = row[side]
             print(f"  {side:5s} seeds {f['seeds']}: {f['response']}, delta_bic {f['delta_bic']:.1f}, "
-                  f"kappa {f['kappa']:.3g} [{f['kappa_lo']:.3g}, {f['kappa_hi']:.3g}] per lj length"
-                  + (f" ({f['reason']})" if f["reason"] else ""), flush=True)
+                  f"{signed_kappa_text(f)}" + (f" ({f['reason']})" if f["reason"] else ""), flush=True)
 
     def responses(side: str) -> dict[str, int]:  # the classes of one side, where it has 2+ seeds
         return dict(collections.Counter(r[side]["response"] for r in rows if len(r[side]["seeds"]) >= 2))
