@@ -45,6 +45,8 @@ import pandas as pd  # noqa: E402
 import xarray as xr  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
+from kappamap.fit.classify import DELTA_BIC_ANOMALOUS  # noqa: E402
+
 from common import command_line, git_commit, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -130,26 +132,34 @@ def null_failures_by_spread(df: pd.DataFrame, coverage_files: list[Path]) -> dic
 
 
 def figure(df: pd.DataFrame, path: Path) -> None:
+    """delta_bic and signed kappa of every run against its contact changes, a column per stiffness.
+
+    Colour is log10 N when the runs have more than one size; with one size it is a single colour
+    and N is in the titles (a colour bar of an empty range would mislabel every point).
+    """
     stiffness = sorted(df.k_n.unique())
+    sizes = sorted(df.n_atoms.unique())
     fig, axes = plt.subplots(2, len(stiffness), figsize=(5 * len(stiffness), 7), squeeze=False, sharex=True)
     for j, k_n in enumerate(stiffness):
         g = df[df.k_n == k_n]
         for inflation, marker in zip(sorted(g.inflation.unique()), "os^v"):
             h = g[g.inflation == inflation]
+            colour = (dict(c=np.log10(h.n_atoms), cmap="viridis", vmin=np.log10(sizes[0]), vmax=np.log10(sizes[-1]))
+                      if len(sizes) > 1 else {})
             for i, col in enumerate(("delta_bic", "signed_kappa")):
-                sc = axes[i, j].scatter(h.contacts_changed_fraction, h[col], c=np.log10(h.n_atoms), cmap="viridis",
-                                        vmin=np.log10(df.n_atoms.min()), vmax=np.log10(df.n_atoms.max()),
-                                        marker=marker, s=22, label=f"+{inflation:g} %", edgecolors="none")
-        axes[0, j].axhline(8, color="k", lw=0.8, ls="--", label="threshold of 'anomalous'")
+                sc = axes[i, j].scatter(h.contacts_changed_fraction, h[col], marker=marker, s=22,
+                                        label=f"+{inflation:g} %", edgecolors="none", **colour)
+        axes[0, j].axhline(DELTA_BIC_ANOMALOUS, color="k", lw=0.8, ls="--", label="threshold of 'anomalous'")
         axes[1, j].axhline(0, color="k", lw=0.8)
-        axes[0, j].set_title(f"k_n = {k_n:g} lj pressure")
+        axes[0, j].set_title(f"k_n = {k_n:g} lj pressure" + (f", N = {int(sizes[0])}" if len(sizes) == 1 else ""))
         axes[0, j].set_xscale("log")
         axes[0, 0].set_ylabel("delta_bic of the run (dimensionless)")
         axes[1, 0].set_ylabel("signed kappa [1/lj length]\n(> 0 screening, < 0 fast decay)")
         axes[0, j].legend(fontsize=8, loc="upper left")
     fig.supxlabel("fraction of contacts broken or made by the inflation (dimensionless)")
-    cb = fig.colorbar(sc, ax=axes, shrink=0.6)
-    cb.set_label("log10 N")
+    if len(sizes) > 1:
+        cb = fig.colorbar(sc, ax=axes, shrink=0.6)
+        cb.set_label("log10 N")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
