@@ -208,3 +208,39 @@ def test_narrow_log_axes_label_ticks_with_plain_numbers_that_are_the_tick_positi
         for i, a in enumerate(boxes):
             for b in boxes[i + 1:]:
                 assert not a.overlaps(b), "tick labels overlap"
+
+
+def test_kappa_panels_plot_the_signed_kappa_so_fast_decay_fits_read_negative():
+    # the stiff case's new packings at N = 42876, +30 %: a joint fit on the fast-decay side (kappa2 < 0)
+    # whose unsigned kappa and interval are positive; plotted unsigned it read as screened
+    from pathlib import Path
+
+    from kappamap.report import crossover_figure, kappa_scatter_figure, signed_kappa, signed_kappa_interval
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "size-n42876-stiff-replica"
+    summary = xr.open_dataset(folder / "phase_map_summary.nc")
+    phase_map = xr.open_dataset(folder / "phase_map.nc")
+    k2 = summary.kappa2.values.ravel()
+    assert (k2 < 0).any() and (k2 > 0).any()
+    expected = np.sort(signed_kappa(summary.kappa.values.ravel(), k2))
+    lo, hi = (np.asarray(v).ravel() for v in signed_kappa_interval(summary))
+    assert np.all(lo <= signed_kappa(summary.kappa.values.ravel(), k2) + 1e-12)
+    assert np.all(hi >= signed_kappa(summary.kappa.values.ravel(), k2) - 1e-12)
+    assert np.all(np.sign(lo[k2 < 0]) <= 0) and np.all(hi[k2 < 0] < 0)  # the fast-decay interval is below 0
+
+    def drawn(ax):  # y of every errorbar marker on the panel
+        return np.sort(np.concatenate([np.asarray(c.lines[0].get_ydata(), dtype=float) for c in ax.containers]))
+
+    ax_kappa = crossover_figure(summary).axes[0]
+    assert np.allclose(drawn(ax_kappa), expected)
+    ax_scatter = kappa_scatter_figure(phase_map, summary).axes[0]
+    assert np.allclose(drawn(ax_scatter), expected)
+    # the seeds' dots too: as many below 0 as runs with kappa2 < 0
+    dots = np.concatenate([c.get_offsets()[:, 1] for c in ax_scatter.collections if len(c.get_offsets())
+                           and c.get_alpha() == 0.5])
+    runs_k2 = phase_map.kappa2.values.ravel()
+    assert (dots < 0).sum() == (runs_k2[np.isfinite(runs_k2)] < 0).sum()
+    # a table without the signed kappa2 ends mirrors the unsigned ones onto the branch
+    old = {"kappa_lo": summary.kappa_lo.values.ravel(), "kappa_hi": summary.kappa_hi.values.ravel(), "kappa2": k2}
+    lo_old, hi_old = signed_kappa_interval(old)
+    assert np.all(hi_old[k2 < 0] < 0) and np.allclose(lo_old[k2 > 0], old["kappa_lo"][k2 > 0])

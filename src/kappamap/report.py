@@ -8,12 +8,14 @@ import json
 import os
 from importlib import resources
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
+from numpy.typing import ArrayLike, NDArray
 
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
 from .fit.heterogeneity import P_SEEDS_DISAGREE
@@ -119,6 +121,34 @@ def _label(value: float) -> str:
     return f"{value:g}"
 
 
+SIGNED_KAPPA_LABEL = "signed kappa [1 / lj length]\n(> 0 screened, < 0 fast decay)"
+
+
+def signed_kappa(kappa: ArrayLike, kappa2: ArrayLike) -> NDArray[np.float64]:
+    """The signed kappa ``sign(kappa2) sqrt|kappa2|`` [1/lj length] from the unsigned ``kappa`` and ``kappa2``.
+
+    ``kappa`` of a fit is sqrt|kappa2| on either branch; plotted as it is, a fit that decays
+    faster than 1/r^2 (kappa2 < 0) would read as screened.
+    """
+    kappa, kappa2 = np.asarray(kappa, dtype=float), np.asarray(kappa2, dtype=float)
+    return np.where(kappa2 < 0, -kappa, kappa)
+
+
+def signed_kappa_interval(table: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Ends of the signed-kappa interval [1/lj length] of each fit of ``table`` (columns or variables).
+
+    From ``kappa2_lo`` and ``kappa2_hi`` (signed, so an interval that straddles 0 keeps both
+    sides); a table without them (summaries made before the size study) gets the unsigned
+    ``kappa_lo``, ``kappa_hi`` mirrored onto the fit's branch.
+    """
+    if "kappa2_lo" in table and "kappa2_hi" in table:
+        lo2, hi2 = (np.asarray(table[name], dtype=float) for name in ("kappa2_lo", "kappa2_hi"))
+        return np.sign(lo2) * np.sqrt(np.abs(lo2)), np.sign(hi2) * np.sqrt(np.abs(hi2))
+    lo, hi = np.asarray(table["kappa_lo"], dtype=float), np.asarray(table["kappa_hi"], dtype=float)
+    negative = np.asarray(table["kappa2"], dtype=float) < 0
+    return np.where(negative, -hi, lo), np.where(negative, -lo, hi)
+
+
 def phase_map_figure(summary: xr.Dataset) -> Figure:
     """Ensemble phase map: one panel per (n_atoms, drag_ratio, inflation), k_n across, phi up.
 
@@ -217,7 +247,8 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
                 ax_ratio.errorbar(r[ok], d[ok] / cl_sh, yerr=e[ok] / np.abs(cl_sh), fmt="o", ms=3, color="k",
                                   capsize=1.5, label="seed mean")
                 ax_ratio.plot(rr, (a_s * shell_basis(rr, None, k2, r_out)) / (a_c * shell_basis(rr, None, 0.0, r_out)),
-                              "--", color="tab:red", label=f"screened, kappa = {float(sub.kappa):.3g} 1/lj length")
+                              "--", color="tab:red", label=f"screened, signed kappa = {float(signed_kappa(sub.kappa, sub.kappa2)):.3g} "
+                                    f"1/lj length")
                 ax_res.plot(r[ok], (d[ok] - cl_sh) / e[ok], "o-", ms=3, lw=0.7, color="tab:blue", label="classical")
                 ax_res.plot(r[ok], (d[ok] - sc_sh) / e[ok], "s--", ms=3, lw=0.7, color="tab:red", mfc="none",
                             label="screened")
@@ -247,11 +278,11 @@ SCATTER_AXES = (
 
 
 def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
-    """kappa [1/lj length] against pressure, contact damping ratio and non-affine fraction.
+    """Signed kappa [1/lj length] against pressure, contact damping ratio and non-affine fraction.
 
-    Small dots are single seeds, large points the joint fits of the seed
-    ensembles with their (asymmetric) profile-likelihood intervals; the
-    colour is the class.  A black cross marks a seed left out of the joint fits (a
+    Signed kappa is :func:`signed_kappa` (negative: fast decay).  Small dots are single
+    seeds, large points the joint fits of the seed ensembles with their (asymmetric)
+    intervals; the colour is the class.  A black cross marks a seed left out of the joint fits (a
     relaxation did not converge, or the packing is not jammed).  A quantity missing from the records is
     stated on its panel, not left blank.
     """
@@ -259,31 +290,37 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
     axes = fig.subplots(1, len(SCATTER_AXES), squeeze=False)[0]
     seeds = phase_map.to_dataframe().reset_index()
     seeds = seeds[np.isfinite(seeds["kappa"])]
-    ensembles = summary[["kappa", "kappa_lo", "kappa_hi", "response"]
-                        + [name for name, _, _ in SCATTER_AXES if name in summary]].to_dataframe().reset_index()
+    seeds["signed_kappa"] = signed_kappa(seeds["kappa"], seeds["kappa2"])
+    fields = [name for name in ("kappa", "kappa_lo", "kappa_hi", "kappa2", "kappa2_lo", "kappa2_hi", "response")
+              if name in summary]
+    ensembles = summary[fields + [name for name, _, _ in SCATTER_AXES if name in summary]].to_dataframe().reset_index()
     ensembles = ensembles[np.isfinite(ensembles["kappa"])]
+    ensembles["signed_kappa"] = signed_kappa(ensembles["kappa"], ensembles["kappa2"])
+    ensembles["signed_lo"], ensembles["signed_hi"] = signed_kappa_interval(ensembles)
     for ax, (name, label, scale) in zip(axes, SCATTER_AXES):
         ax.set_xlabel(label, fontsize=8)
-        ax.set_ylabel("kappa [1 / lj length]")
+        ax.set_ylabel(SIGNED_KAPPA_LABEL)
+        ax.axhline(0.0, color="k", lw=0.5)
         if name not in seeds or not np.isfinite(seeds[name]).any():
             ax.text(0.5, 0.5, f"{name} not recorded", ha="center", va="center", transform=ax.transAxes)
             continue
         for code, colour in RESPONSE_COLOURS.items():
             one = seeds[seeds["response"] == code]
-            ax.scatter(one[name], one["kappa"], s=10, color=colour, alpha=0.5, linewidths=0)
+            ax.scatter(one[name], one["signed_kappa"], s=10, color=colour, alpha=0.5, linewidths=0)
             ens = ensembles[ensembles["response"] == code] if name in ensembles else ensembles.iloc[:0]
-            yerr = np.vstack([ens["kappa"] - ens["kappa_lo"], ens["kappa_hi"] - ens["kappa"]])
-            ax.errorbar(ens[name], ens["kappa"], yerr=yerr, fmt="o", ms=6, color=colour, mec="k",
+            yerr = np.clip(np.vstack([ens["signed_kappa"] - ens["signed_lo"], ens["signed_hi"] - ens["signed_kappa"]]),
+                           0.0, None)
+            ax.errorbar(ens[name], ens["signed_kappa"], yerr=yerr, fmt="o", ms=6, color=colour, mec="k",
                         capsize=2, label=f"{RESPONSE_NAMES[code]} (joint fit)")
         left_out = seeds[seeds["fitted"] == 0] if "fitted" in seeds else seeds[seeds["converged"] == 0]
-        ax.scatter(left_out[name], left_out["kappa"], marker="x", s=25, color="k",
+        ax.scatter(left_out[name], left_out["signed_kappa"], marker="x", s=25, color="k",
                    label="left out (not converged or not jammed)")
         values = seeds[name][np.isfinite(seeds[name])]
         if scale == "log" and (values > 0).all():
             _log_x(ax)
     axes[0].legend(fontsize=7)
-    fig.suptitle("kappa of every seed (dots) and of the joint fit of each point's seeds (points with "
-                 "profile-likelihood intervals), coloured by class")
+    fig.suptitle("Signed kappa of every seed (dots) and of the joint fit of each point's seeds (points with "
+                 "their 68 % intervals), coloured by class")
     return fig
 
 
@@ -407,7 +444,7 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
 
     One curve per (N, k_n, drag ratio, inflation): k_n sets the contact damping
     ratio (given in the legend), the packing fraction sets P/k_n.  Panels: the
-    joint-fit kappa [1/lj length] with its profile-likelihood interval, marker
+    joint-fit signed kappa (:func:`signed_kappa`, 1/lj length) with its interval, marker
     fill the class and edge the curve (curve colours are never class colours); the
     joint-fit delta BIC; the fraction of seeds classified
     anomalous with the fitted logistic curve and the crossover P*/k_n (band: its
@@ -432,11 +469,13 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
         x = rows["pressure_over_k_n"].to_numpy()
         marker = markers[index % len(markers)]
         colour = CURVE_COLOURS[index % len(CURVE_COLOURS)]
-        ax_kappa.plot(x, rows["kappa"], "-", color=colour, lw=0.8, alpha=0.6)
-        for _, row in rows.iterrows():
-            code = int(row["response"]) if np.isfinite(row["response"]) else 2
-            lo, hi = row["kappa"] - row["kappa_lo"], row["kappa_hi"] - row["kappa"]
-            ax_kappa.errorbar(row["pressure_over_k_n"], row["kappa"], yerr=[[max(lo, 0.0)], [max(hi, 0.0)]],
+        kappa = signed_kappa(rows["kappa"], rows["kappa2"])
+        kappa_lo, kappa_hi = signed_kappa_interval(rows)
+        ax_kappa.plot(x, kappa, "-", color=colour, lw=0.8, alpha=0.6)
+        for i, code in enumerate(rows["response"].to_numpy()):
+            code = int(code) if np.isfinite(code) else 2
+            lo, hi = kappa[i] - kappa_lo[i], kappa_hi[i] - kappa[i]
+            ax_kappa.errorbar(x[i], kappa[i], yerr=[[max(lo, 0.0)], [max(hi, 0.0)]],
                               fmt=marker, ms=6, mfc=RESPONSE_COLOURS.get(code, "0.6"), mec=colour, ecolor=colour,
                               capsize=2)
         ax_bic.plot(x, rows["delta_bic"], marker + "-", color=colour, ms=5, lw=0.8)
@@ -456,10 +495,11 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
     ax_bic.axhline(DELTA_BIC_QUASI_ELASTIC, color="tab:blue", ls=":", lw=1,
                    label=f"quasi-elastic below {DELTA_BIC_QUASI_ELASTIC:g}")
     ax_frac.axhline(0.5, color="k", lw=0.5)
+    ax_kappa.axhline(0.0, color="k", lw=0.5)
     for ax in (ax_kappa, ax_bic, ax_frac):
         _log_x(ax)
         ax.set_xlabel("P / k_n [dimensionless]")
-    ax_kappa.set_ylabel("kappa of the joint fit [1 / lj length]")
+    ax_kappa.set_ylabel("signed kappa of the joint fit [1 / lj length]\n(> 0 screened, < 0 fast decay)")
     ax_bic.set_ylabel("delta BIC of the joint fit [dimensionless]")
     ax_frac.set_ylabel("fraction of seeds anomalous [dimensionless]")
     ax_frac.set_ylim(-0.05, 1.05)
