@@ -240,6 +240,12 @@ def test_kappa_panels_plot_the_signed_kappa_so_fast_decay_fits_read_negative():
                            and c.get_alpha() == 0.5])
     runs_k2 = phase_map.kappa2.values.ravel()
     assert (dots < 0).sum() == (runs_k2[np.isfinite(runs_k2)] < 0).sum()
+    # the phase map's cell text: the fast-decay point's signed kappa and interval are negative
+    from kappamap.report import phase_map_figure
+
+    texts = [t.get_text() for ax in phase_map_figure(summary).axes for t in ax.texts]
+    fast = [t for t in texts if f"signed kappa = {expected[0]:.3g}" in t]
+    assert len(fast) == 1 and f"[{lo[k2 < 0][0]:.3g}, {hi[k2 < 0][0]:.3g}]" in fast[0]
     # a table without the signed kappa2 ends mirrors the unsigned ones onto the branch
     old = {"kappa_lo": summary.kappa_lo.values.ravel(), "kappa_hi": summary.kappa_hi.values.ravel(), "kappa2": k2}
     lo_old, hi_old = signed_kappa_interval(old)

@@ -153,8 +153,8 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
     """Ensemble phase map: one panel per (n_atoms, drag_ratio, inflation), k_n across, phi up.
 
     Cell colour is the fraction of seeds classified anomalous (screened, kappa2 > 0);
-    the text gives the class of the joint fit of all seeds, its kappa with the
-    profile-likelihood interval [1/lj length], delta BIC and the fraction of
+    the text gives the class of the joint fit of all seeds, its signed kappa
+    (:func:`signed_kappa`) with its 68 % interval [1/lj length], delta BIC and the fraction of
     seeds that are fast-decay.  A hatched cell has at least one seed left out of the
     fit (a relaxation did not converge, or the packing is not jammed).
     """
@@ -179,8 +179,9 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
                     ax.text(ix, iy, "no data", ha="center", va="center", fontsize=8)
                     continue
                 name = RESPONSE_NAMES.get(int(sub.response), "undetermined")
-                text = (f"{name}\nkappa = {float(sub.kappa):.3g}\n[{float(sub.kappa_lo):.3g}, "
-                        f"{float(sub.kappa_hi):.3g}]\ndBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}"
+                lo, hi = (float(end) for end in signed_kappa_interval(sub))
+                text = (f"{name}\nsigned kappa = {float(signed_kappa(sub.kappa, sub.kappa2)):.3g}\n[{lo:.3g}, "
+                        f"{hi:.3g}]\ndBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}"
                         + (f", fast-decay {float(sub.fast_decay_fraction):.2g}"
                            if "fast_decay_fraction" in sub and float(sub.fast_decay_fraction) > 0 else ""))
                 ax.text(ix, iy, text, ha="center", va="center", fontsize=7)
