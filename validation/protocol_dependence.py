@@ -1,0 +1,161 @@
+"""Does the relaxation protocol of the inflation change the response? Paired, on a workflow's own packings.
+
+arXiv 2209.05311 relaxes with damped molecular dynamics; the workflow's default is FIRE
+(docs/relaxation.md).  The two can end in different minima, and near jamming the
+inflation's rearrangements are where they differ most.  This script takes the packings of
+a finished workflow run (``RUNS_DIR``: the ``pack/`` directories of every seed matching
+``--match``), relaxes the inflation of each packing again with ``--protocol`` (LAMMPS, one
+rank per run, ``--jobs`` at a time), and compares it, seed by seed, with the workflow's own
+inflation of the same packing: contacts changed, signed kappa, delta_bic and class of each
+run (both re-analysed here by :func:`kappamap.analysis.analyse_run` with its defaults), and
+the joint fit of all seeds of each protocol (:func:`kappamap.phasemap.fit_point`, the
+summary's own fit).
+
+    .venv/bin/python validation/protocol_dependence.py RUNS_DIR \\
+        --match n_atoms~42876/k_n~2000/phi~0.6470 --inflation 10 --protocol damped-md \\
+        --max-steps 300000 --jobs 2 --work WORK_DIR \\
+        --out validation/results/protocol_dependence_n42876.json
+
+``WORK_DIR`` keeps each new run's dumps, log, profile and ``result.json`` (large; a rerun
+skips the runs whose ``result.json`` exists).  A relaxation that reaches ``--max-steps``
+is kept and flagged (``converged`` false) and left out of its protocol's joint fit, as the
+workflow leaves out a run that did not converge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from kappamap.analysis import analyse_run
+from kappamap.phasemap import exclusion_reason, fit_point
+from kappamap.simulate import run_inflation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import command_line, git_commit, shown_path, write_results  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+#: the fields of each run and of each joint fit kept in the results
+RUN_FIELDS = ("steps", "loop_seconds", "converged", "stop_reason", "final_max_force", "contacts_changed_fraction",
+              "pressure_over_k_n")
+FIT_FIELDS = ("response", "delta_bic", "kappa2", "kappa2_lo", "kappa2_hi", "kappa", "reason", "n_seeds_used")
+
+
+def signed(kappa2: float) -> float:
+    """sign(kappa2) sqrt|kappa2| [1/lj length]."""
+    return math.copysign(math.sqrt(abs(kappa2)), kappa2) if math.isfinite(kappa2) else math.nan
+
+
+def packings(runs: Path, match: list[str]) -> list[Path]:
+    """The ``pack/`` directories (with ``pack.json``) under ``runs`` whose path contains every ``match``."""
+    found = sorted(p.parent for p in runs.rglob("pack/pack.json"))
+    return [p for p in found if all(m in p.as_posix() for m in match)]
+
+
+def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_steps: int | None) -> dict[str, Any]:
+    """Relax the inflation of one packing with ``protocol`` and analyse it; the result record (cached in ``work``)."""
+    record = json.loads((pack_dir / "pack.json").read_text())
+    seed = int(record["parameters"]["seed"])
+    out = work / f"seed~{seed}" / f"inflation~{inflation:.2f}" / protocol
+    done = out / "result.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    record = {**record, "parameters": {**record["parameters"], "protocol": protocol}}
+    run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=max_steps)
+    result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc", out / "profile.png")
+    done.write_text(json.dumps(result))
+    return result
+
+
+def reanalyse(run_dir: Path, work: Path) -> dict[str, Any]:
+    """The workflow's own run of a packing, analysed again with :func:`analyse_run`'s defaults (files in ``work``)."""
+    record = json.loads((run_dir / "run.json").read_text())
+    out = work / f"seed~{int(record['parameters']['seed'])}" / run_dir.name / "workflow"
+    out.mkdir(parents=True, exist_ok=True)
+    return analyse_run(record, run_dir.parent / "pack" / "state.dump", run_dir / "state.dump",
+                       out / "profile.nc", out / "profile.png")
+
+
+def run_row(result: dict[str, Any]) -> dict[str, Any]:
+    infl, fit = result["inflation"], result["fit"]
+    return {**{k: infl.get(k) for k in RUN_FIELDS}, "converged": bool(result.get("converged")),
+            "protocol": infl.get("protocol", result["parameters"]["protocol"]),
+            "response": fit["response"], "delta_bic": fit["delta_bic"], "signed_kappa": signed(fit["kappa2"]),
+            "d2min_mean": result["plasticity"]["d2min_mean"]}
+
+
+def joint(results: list[dict[str, Any]]) -> dict[str, Any]:
+    usable = [r for r in results if not exclusion_reason(r)]
+    fit = fit_point(usable)
+    out = {k: fit.get(k) for k in FIT_FIELDS}
+    out["signed_kappa"] = signed(fit["kappa2"])
+    out["signed_kappa_interval"] = [signed(fit["kappa2_lo"]), signed(fit["kappa2_hi"])]
+    out["seeds"] = sorted(int(r["parameters"]["seed"]) for r in usable)
+    out["left_out"] = {int(r["parameters"]["seed"]): exclusion_reason(r) for r in results if exclusion_reason(r)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", type=Path, help="a workflow's results/runs tree")
+    ap.add_argument("--match", action="append", default=[], help="path part every packing must contain (repeatable)")
+    ap.add_argument("--inflation", type=float, default=10.0, help="inflation [percent] (default 10)")
+    ap.add_argument("--protocol", default="damped-md", choices=["damped-md", "fire"])
+    ap.add_argument("--max-steps", type=int, default=None,
+                    help="step limit of each damped-MD relaxation (default: the packing's max_steps)")
+    ap.add_argument("--jobs", type=int, default=2, help="LAMMPS runs at a time, one rank each (default 2)")
+    ap.add_argument("--work", type=Path, required=True, help="directory for the new runs' files")
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "protocol_dependence.json")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    commit = git_commit()
+    packs = packings(args.runs, args.match)
+    if not packs:
+        raise SystemExit(f"no packing under {args.runs} matches {args.match}")
+    own_dirs = [p.parent / f"inflation~{args.inflation:.2f}" for p in packs]
+    missing = [str(d) for d in own_dirs if not (d / "run.json").exists()]
+    if missing:
+        raise SystemExit(f"the workflow has no +{args.inflation:g} % run of these packings: {missing}")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        new = list(pool.map(reinflate, packs, [args.inflation] * len(packs), [args.protocol] * len(packs),
+                            [args.work] * len(packs), [args.max_steps] * len(packs)))
+    own = [reanalyse(d, args.work) for d in own_dirs]
+    rows = []
+    for a, b in zip(own, new):
+        seed = int(a["parameters"]["seed"])
+        rows.append({"seed": seed, "workflow": run_row(a), "new": run_row(b),
+                     "signed_kappa_difference": run_row(b)["signed_kappa"] - run_row(a)["signed_kappa"],
+                     "delta_bic_difference": b["fit"]["delta_bic"] - a["fit"]["delta_bic"]})
+        print(f"seed {seed}: {a['inflation']['protocol']} {rows[-1]['workflow']['response']} "
+              f"(delta_bic {a['fit']['delta_bic']:.1f}, signed kappa {rows[-1]['workflow']['signed_kappa']:.3f}, "
+              f"contacts changed {100 * a['inflation']['contacts_changed_fraction']:.1f} %) | {args.protocol} "
+              f"{rows[-1]['new']['response']} (delta_bic {b['fit']['delta_bic']:.1f}, signed kappa "
+              f"{rows[-1]['new']['signed_kappa']:.3f}, contacts changed "
+              f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation']['steps']} steps, "
+              f"{'converged' if b.get('converged') else 'NOT converged'})", flush=True)
+    joints = {"workflow": joint(own), "new": joint(new)}
+    for side, f in joints.items():
+        print(f"joint fit, {side}: {f['response']}, delta_bic {f['delta_bic']:.1f}, signed kappa "
+              f"{f['signed_kappa']:.3f} [{f['signed_kappa_interval'][0]:.3f}, {f['signed_kappa_interval'][1]:.3f}] "
+              f"per lj length, seeds {f['seeds']}", flush=True)
+    payload = {
+        "command": command_line(__file__, argv), "commit": commit,
+        "runs": shown_path(args.runs), "match": args.match, "inflation_percent": args.inflation,
+        "workflow_protocol": sorted({r["workflow"]["protocol"] for r in rows}), "new_protocol": args.protocol,
+        "max_steps": args.max_steps, "lammps_version": sorted({r.get("lammps_version", "unknown") for r in new}),
+        "units": "signed kappa in 1/lj length (sign(kappa2) sqrt|kappa2|); loop_seconds in s; the rest dimensionless",
+        "seeds": rows, "joint_fits": joints, "seconds": time.perf_counter() - t0,
+    }
+    write_results(args.out, payload)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
