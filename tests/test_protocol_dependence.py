@@ -1,0 +1,52 @@
+"""validation/protocol_dependence.py on the tiny sweep's real packings (real LAMMPS).
+
+Re-inflating a packing with the workflow's own protocol (FIRE) must give back the workflow's run
+bit for bit (a serial LAMMPS run repeats exactly), so every paired difference is 0; with damped
+MD each packing gets its own converged run, paired with the workflow's by seed, and both joint
+fits cover the same seeds."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from conftest import REPO
+
+sys.path.insert(0, str(REPO / "validation"))
+import protocol_dependence as pd  # noqa: E402
+
+
+def _run(tiny_sweep, tmp_path, protocol: str) -> dict:
+    out = tmp_path / f"{protocol}.json"
+    pd.main([str(tiny_sweep / "results" / "runs"), "--match", "k_n~2000/", "--inflation", "10",
+             "--protocol", protocol, "--jobs", "1", "--work", str(tmp_path / protocol), "--out", str(out)])
+    return json.loads(out.read_text())
+
+
+def test_same_protocol_gives_the_workflows_runs_back_and_damped_md_pairs_by_seed(tiny_sweep, tmp_path):
+    same = _run(tiny_sweep, tmp_path, "fire")
+    assert [row["seed"] for row in same["seeds"]] == [11, 12]
+    for row in same["seeds"]:
+        assert row["workflow"]["protocol"] == row["new"]["protocol"] == "fire"
+        assert row["new"]["steps"] == row["workflow"]["steps"]
+        assert row["new"]["contacts_changed_fraction"] == row["workflow"]["contacts_changed_fraction"]
+        assert row["delta_bic_difference"] == 0.0 and row["signed_kappa_difference"] == 0.0
+    assert same["joint_fits"]["new"]["delta_bic"] == same["joint_fits"]["workflow"]["delta_bic"]
+
+    damped = _run(tiny_sweep, tmp_path, "damped-md")
+    assert damped["new_protocol"] == "damped-md" and damped["workflow_protocol"] == ["fire"]
+    for row in damped["seeds"]:
+        assert row["new"]["protocol"] == "damped-md" and row["new"]["converged"]
+        assert row["new"]["steps"] != row["workflow"]["steps"]  # a different relaxation, not a copy
+    assert damped["joint_fits"]["new"]["seeds"] == damped["joint_fits"]["workflow"]["seeds"] == [11, 12]
+    # a rerun reuses the finished runs instead of running LAMMPS again
+    again = _run(tiny_sweep, tmp_path, "damped-md")
+    assert again["seeds"] == damped["seeds"]
+
+
+def test_no_matching_packing_is_refused_by_name(tiny_sweep, tmp_path):
+    with pytest.raises(SystemExit, match="no packing"):
+        pd.main([str(tiny_sweep / "results" / "runs"), "--match", "k_n~7/", "--work", str(tmp_path),
+                 "--out", str(tmp_path / "x.json")])
