@@ -27,9 +27,15 @@ def test_report_states_the_rates_of_the_calibration_it_is_given():
     joint = cal["rules"]["joint fit"]["42876"]["seed_scatter"]["false_anomalous"]
     assert f"({single['count']} of {single['n']})" in table
     assert f"({joint['count']} of {joint['n']})" in table
-    # header, 2 rules x 2 sizes x 2 kinds of nulls, and the new packings' surrogates of both rules at
-    # N = 42876, soft and stiff case
-    assert table.count("<tr>") == 1 + 2 * 2 * 2 + 2 * 2
+    # header; per rule, 6 sizes x 2 kinds of nulls and the new packings' surrogates: one set at
+    # N = 2000, 4000, 10000 and 20000, two at 5000, and each case's at 42876
+    sizes = sorted(cal["rules"]["single run"], key=int)
+    assert sizes == ["2000", "4000", "5000", "10000", "20000", "42876"]
+    assert cal["rules"]["joint fit"].keys() == cal["rules"]["single run"].keys()
+    assert table.count("<tr>") == 1 + 2 * (6 * 2 + 4 + 2 + 2)
+    for n in sizes:  # every size's in-sample rates are in the table
+        entry = cal["rules"]["single run"][n]["seed_scatter"]["false_anomalous"]
+        assert f"<td>{n}</td>" in table and f"({entry['count']} of {entry['n']})" in table
     for key, case in (("surrogates_new_packings", "soft"), ("surrogates_new_packings_stiff", "stiff")):
         entry = cal["rules"]["single run"]["42876"][key]
         new = entry["false_anomalous"]

@@ -4,9 +4,9 @@ The HTML report states, beside the classification rule, how often each rule call
 classical truth anomalous and how often its kappa interval covers an injected truth.
 Those numbers are read from the committed validation results (never typed by hand):
 for a single run and for the joint fit of a point's seeds, at N = 4000 (the damped-MD
-seed-scatter sweep) and at the paper's size N = 42876, on both kinds of real-noise
-nulls (surrogates and the seed scatter), at N = 42876 also on surrogates of new packings
-(out of sample), and the rule on Gaussian nulls at every N.
+seed-scatter sweep) and at every size of the FIRE size study (N = 2000 to the paper's
+42876), on both kinds of real-noise nulls (surrogates and the seed scatter), on surrogates
+of new packings at every size (out of sample), and the rule on Gaussian nulls at every N.
 
 Run after regenerating any of the files below (``tests/test_calibration_summary.py``
 fails while the package's copy differs from what this script makes):
@@ -25,29 +25,41 @@ RESULTS = HERE / "results"
 OUT = HERE.parent / "src" / "kappamap" / "data" / "calibration.json"
 KAPPAS = ("0.3", "0.5", "0.8")
 
-#: (rule, N) -> (surrogate file, seed-scatter file, the seed-scatter entry)
+#: the sizes of the FIRE size study, calibrated on its own packings (validation/calibrate.py,
+#: calibrate_joint.py, coverage.py --seed-scatter-only; docs/error-model.md)
+SIZE_STUDY = (2000, 5000, 10000, 20000, 42876)
+
+#: (rule, N) -> (surrogate file, seed-scatter file, the seed-scatter entry).  N = 4000 is the
+#: damped-MD seed-scatter sweep the rule was first calibrated on.
 SOURCES = {
     ("single run", 4000): ("calibration.json", "coverage_n4000.json", "seed_scatter_single"),
-    ("single run", 42876): ("calibration_n42876.json", "coverage_joint_n42876.json", "seed_scatter_single"),
     ("joint fit", 4000): ("calibration_joint_n4000.json", "coverage_seed_scatter_shellvar_n4000.json",
                           "seed_scatter_joint"),
-    ("joint fit", 42876): ("calibration_joint_n42876.json", "coverage_joint_n42876.json", "seed_scatter_joint"),
+    **{("single run", n): (f"calibration_n{n}.json", f"coverage_joint_n{n}.json", "seed_scatter_single")
+       for n in SIZE_STUDY},
+    **{("joint fit", n): (f"calibration_joint_n{n}.json", f"coverage_joint_n{n}.json", "seed_scatter_joint")
+       for n in SIZE_STUDY},
 }
 
-#: (rule, N) -> surrogates of new packings the rules never saw, cleaned to match their seeds' noise
-#: (``--l-remove match``): the out-of-sample checks beside the sets above, one per case, each as
-#: (key in the calibration file, results file)
+#: the new packings of every size (docs/results/*-replica): sets the rules never saw, their
+#: surrogates cleaned to match their seeds' noise (``--l-remove match``), as N -> tuple of
+#: (key in the calibration file, results file stem, what the report calls them); the results
+#: files are ``calibration_<stem>_n<N>.json`` (single run) and ``calibration_joint_<stem>_n<N>.json``
 NEW_PACKINGS = {
-    ("single run", 42876): (("surrogates_new_packings", "calibration_match_replica_n42876.json"),
-                            ("surrogates_new_packings_stiff", "calibration_match_stiff_replica_n42876.json")),
-    ("joint fit", 42876): (("surrogates_new_packings", "calibration_joint_match_replica_n42876.json"),
-                           ("surrogates_new_packings_stiff", "calibration_joint_match_stiff_replica_n42876.json")),
+    2000: (("surrogates_new_packings", "match_replica", "surrogates of 8 new packings per case (out of sample)"),),
+    4000: (("surrogates_new_packings", "match_replica",
+            "surrogates of new packings of the seed-scatter sweep (out of sample)"),),
+    5000: (("surrogates_new_packings", "match_replica", "surrogates of 8 new packings per case (out of sample)"),
+           ("surrogates_new_packings_second", "match_replica2",
+            "surrogates of a second set of 8 new packings per case (out of sample)")),
+    10000: (("surrogates_new_packings", "match_replica", "surrogates of 8 new packings per case (out of sample)"),),
+    20000: (("surrogates_new_packings", "match_replica", "surrogates of 8 new packings per case (out of sample)"),),
+    42876: (("surrogates_new_packings", "match_replica",
+             "surrogates of 8 new packings of the soft case (out of sample)"),
+            ("surrogates_new_packings_stiff", "match_stiff_replica",
+             "surrogates of 8 new packings of the stiff case (out of sample)")),
 }
-#: what the report calls those nulls (docs/results/size-n42876-replica, size-n42876-stiff-replica)
-NEW_PACKINGS_LABELS = {
-    "surrogates_new_packings": "surrogates of 8 new packings of the soft case (out of sample)",
-    "surrogates_new_packings_stiff": "surrogates of 8 new packings of the stiff case (out of sample)",
-}
+RULE_FILE_PREFIX = {"single run": "calibration_", "joint fit": "calibration_joint_"}
 
 
 def _count(entry: dict) -> dict:
@@ -80,11 +92,13 @@ def build(results: Path = RESULTS) -> dict:
         rules.setdefault(rule, {})[str(n_atoms)] = {"surrogates": _surrogates(sur),
                                                    "seed_scatter": _seed_scatter(seed[key])}
         sources[sur_file], sources[seed_file] = sur.get("commit"), seed.get("commit")
-    for (rule, n_atoms), sets in NEW_PACKINGS.items():
-        for key, new_file in sets:
-            new = load(new_file)
-            rules[rule][str(n_atoms)][key] = {**_surrogates(new), "label": NEW_PACKINGS_LABELS[key]}
-            sources[new_file] = new.get("commit")
+    for n_atoms, sets in NEW_PACKINGS.items():
+        for rule, prefix in RULE_FILE_PREFIX.items():
+            for key, stem, label in sets:
+                new_file = f"{prefix}{stem}_n{n_atoms}.json"
+                new = load(new_file)
+                rules[rule][str(n_atoms)][key] = {**_surrogates(new), "label": label}
+                sources[new_file] = new.get("commit")
     gauss = load("gaussian_nulls.json")["sizes"]
     gaussian = {n: {"false_anomalous": _count(row["classical"]["anomalous"]),
                     "coverage": {k: _count(row[f"kappa={k}"]["coverage"]) for k in KAPPAS}}

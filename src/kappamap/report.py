@@ -53,8 +53,8 @@ def load_calibration() -> dict:
 
     Made by ``validation/calibration_summary.py`` from the committed validation results:
     counts of false "anomalous" calls on classical truth, of detections and of covering
-    kappa intervals, for a single run and a joint fit at N = 4000 and 42876, on surrogates
-    and on the seed scatter (at N = 42876 also on surrogates of new packings), and for a
+    kappa intervals, for a single run and a joint fit at every calibrated N (2000 to
+    42876), on surrogates, on the seed scatter and on surrogates of new packings, and for a
     single run on Gaussian nulls at every N.
     """
     return json.loads(resources.files("kappamap").joinpath("data/calibration.json").read_text())
@@ -71,6 +71,7 @@ def _rate(entry: dict) -> str:
 #: the kinds of nulls of the calibration file, as the report's table names them
 NULL_KINDS = (("surrogates", "surrogates"), ("seed_scatter", "seed scatter"),
               ("surrogates_new_packings", "surrogates of new packings (out of sample)"),
+              ("surrogates_new_packings_second", "surrogates of a second set of new packings (out of sample)"),
               ("surrogates_new_packings_stiff", "surrogates of new packings of the stiff case (out of sample)"))
 
 
