@@ -250,3 +250,41 @@ def test_kappa_panels_plot_the_signed_kappa_so_fast_decay_fits_read_negative():
     old = {"kappa_lo": summary.kappa_lo.values.ravel(), "kappa_hi": summary.kappa_hi.values.ravel(), "kappa2": k2}
     lo_old, hi_old = signed_kappa_interval(old)
     assert np.all(hi_old[k2 < 0] < 0) and np.allclose(lo_old[k2 > 0], old["kappa_lo"][k2 > 0])
+
+
+def test_anomalous_fraction_panel_marks_one_runs_measured_false_rate_at_the_figures_size():
+    # the fraction of seeds called anomalous is a single-run statistic: a classical response gives the
+    # single-run rule's false-anomalous rate, measured on real-noise nulls at that N, not 0
+    import copy
+    from pathlib import Path
+
+    from kappamap.report import NULL_KINDS, crossover_figure, load_calibration
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "default-sweep"
+    summary = xr.open_dataset(folder / "phase_map_summary.nc")
+    (n_atoms,) = summary.n_atoms.values
+    cal = load_calibration()
+    at = cal["rules"]["single run"][str(int(n_atoms))]
+    rates = [at[k]["false_anomalous"]["count"] / at[k]["false_anomalous"]["n"] for k, _ in NULL_KINDS if k in at]
+    assert len(rates) >= 3
+
+    def band(fig):
+        ax_frac = fig.axes[2]
+        dashed = [line for line in ax_frac.get_lines() if line.get_linestyle() == "--"]
+        spans = [p for p in ax_frac.patches if p.get_alpha() == 0.2]
+        return dashed, spans, " ".join(t.get_text() for t in ax_frac.texts)
+
+    dashed, spans, text = band(crossover_figure(summary))
+    assert len(dashed) == 1 and np.allclose(dashed[0].get_ydata(), max(rates))
+    (span,) = spans
+    assert np.isclose(span.get_y(), min(rates)) and np.isclose(span.get_y() + span.get_height(), max(rates))
+    assert f"{100 * max(rates):.1f} %" in dashed[0].get_label() and "no false-anomalous" not in text
+    # the numbers follow the calibration it is given
+    changed = copy.deepcopy(cal)
+    changed["rules"]["single run"][str(int(n_atoms))]["seed_scatter"]["false_anomalous"] = {"count": 30, "n": 100}
+    assert np.allclose(band(crossover_figure(summary, changed))[0][0].get_ydata(), 0.3)
+    # a size without a calibration gets no band, and the panel says so
+    missing = copy.deepcopy(cal)
+    del missing["rules"]["single run"][str(int(n_atoms))]
+    dashed, spans, text = band(crossover_figure(summary, missing))
+    assert not dashed and not spans and f"no false-anomalous rate measured at N = {int(n_atoms)}" in text

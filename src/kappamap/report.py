@@ -108,6 +108,20 @@ def calibration_table(cal: dict) -> str:
     return f"<table>{head}{''.join(rows)}</table><p>{html.escape(note)}</p>"
 
 
+def single_run_false_anomalous(cal: dict, n_atoms: float) -> tuple[float, float] | None:
+    """Smallest and largest measured false-anomalous rate of one run at ``n_atoms`` (dimensionless).
+
+    Over the kinds of real-noise nulls of the calibration file at that N (:data:`NULL_KINDS`);
+    None when the file has no single-run calibration at that N (no value is interpolated).
+    """
+    at = cal["rules"]["single run"].get(str(int(n_atoms)))
+    if not at:
+        return None
+    rates = [at[kind]["false_anomalous"]["count"] / at[kind]["false_anomalous"]["n"]
+             for kind, _ in NULL_KINDS if kind in at]
+    return (min(rates), max(rates)) if rates else None
+
+
 CLASSIFICATION_RULE = classification_rule()
 
 RESPONSE_NAMES = {code: name for name, code in RESPONSE_CODES.items()}
@@ -441,7 +455,7 @@ flagged)</h2><ul>{flagged}</ul>
 """
 
 
-def crossover_figure(summary: xr.Dataset) -> Figure:
+def crossover_figure(summary: xr.Dataset, calibration: dict | None = None) -> Figure:
     """The crossover along the pressure: kappa, evidence and anomalous fraction against P/k_n.
 
     One curve per (N, k_n, drag ratio, inflation): k_n sets the contact damping
@@ -450,7 +464,11 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
     fill the class and edge the curve (curve colours are never class colours); the
     joint-fit delta BIC; the fraction of seeds classified
     anomalous with the fitted logistic curve and the crossover P*/k_n (band: its
-    bootstrap interval; an arrow marks an open end).
+    bootstrap interval; an arrow marks an open end).  On that panel a grey band (and a
+    dashed line at its top) marks, for each N of the figure, the fraction a classical
+    response would give: one run's measured false-anomalous rate on the real-noise nulls
+    of ``calibration`` (:func:`single_run_false_anomalous`; default the package's,
+    :func:`load_calibration`), or a note that the N has none.
     """
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     ax_kappa, ax_bic, ax_frac = fig.subplots(1, 3, sharex=True)
@@ -498,6 +516,20 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
                    label=f"quasi-elastic below {DELTA_BIC_QUASI_ELASTIC:g}")
     ax_frac.axhline(0.5, color="k", lw=0.5)
     ax_kappa.axhline(0.0, color="k", lw=0.5)
+    cal = load_calibration() if calibration is None else calibration
+    sizes = sorted(int(n) for n in frame["n_atoms"].unique())
+    measured = {n: single_run_false_anomalous(cal, n) for n in sizes}
+    uncalibrated = [str(n) for n, rates in measured.items() if rates is None]
+    known = {n: rates for n, rates in measured.items() if rates is not None}
+    if known:  # one band over the figure's sizes: per N it is in the report's table
+        lo, hi = min(r[0] for r in known.values()), max(r[1] for r in known.values())
+        ax_frac.axhspan(lo, hi, color="0.5", alpha=0.2, lw=0)
+        where = f"N {min(known)}" + (f"-{max(known)}" if len(known) > 1 else "")
+        ax_frac.axhline(hi, color="0.4", ls="--", lw=0.8,
+                        label=f"one run, classical truth: {100 * lo:.1f}-{100 * hi:.1f} % ({where})")
+    if uncalibrated:
+        ax_frac.text(0.02, 0.62, "no false-anomalous rate measured at N = " + ", ".join(uncalibrated),
+                     transform=ax_frac.transAxes, fontsize=7, color="0.3")
     for ax in (ax_kappa, ax_bic, ax_frac):
         _log_x(ax)
         ax.set_xlabel("P / k_n [dimensionless]")
@@ -510,7 +542,9 @@ def crossover_figure(summary: xr.Dataset) -> Figure:
     ax_kappa.legend(handles, [RESPONSE_NAMES[c] for c in RESPONSE_COLOURS], fontsize=7,
                     title="marker fill: class; edge: curve", title_fontsize=7)
     ax_bic.legend(fontsize=7)
-    ax_frac.legend(fontsize=7, title="curve (marker and line)", title_fontsize=7)
+    many = len(curves) > 8  # the size study has 20 curves: two columns, smaller type
+    ax_frac.legend(fontsize=6 if many else 7, ncol=2 if many else 1,
+                   title="curve (marker and line); grey: measured false rate", title_fontsize=7)
     fig.suptitle("Crossover along the pressure: dashed line and band = P*/k_n where the fitted anomalous "
                  "fraction crosses one half, with its bootstrap interval over seeds")
     return fig
