@@ -41,9 +41,15 @@ def test_same_protocol_gives_the_workflows_runs_back_and_damped_md_pairs_by_seed
         assert row["new"]["protocol"] == "damped-md" and row["new"]["converged"]
         assert row["new"]["steps"] != row["workflow"]["steps"]  # a different relaxation, not a copy
     assert damped["joint_fits"]["new"]["seeds"] == damped["joint_fits"]["workflow"]["seeds"] == [11, 12]
-    # a rerun reuses the finished runs instead of running LAMMPS again
+    # a rerun reuses the finished runs instead of running LAMMPS again; --seeds keeps only those packings
     again = _run(tiny_sweep, tmp_path, "damped-md")
     assert again["seeds"] == damped["seeds"]
+    out = tmp_path / "one.json"
+    pd.main([str(tiny_sweep / "results" / "runs"), "--match", "k_n~2000/", "--seeds", "12", "--protocol", "damped-md",
+             "--jobs", "1", "--work", str(tmp_path / "damped-md"), "--out", str(out)])
+    one = json.loads(out.read_text())
+    assert [row["seed"] for row in one["seeds"]] == [12] and one["seeds"][0] == damped["seeds"][1]
+    assert one["joint_fits"]["new"]["seeds"] == [12]
 
 
 def test_no_matching_packing_is_refused_by_name(tiny_sweep, tmp_path):

@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", type=Path, help="a workflow's results/runs tree")
     ap.add_argument("--match", action="append", default=[], help="path part every packing must contain (repeatable)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="only the packings of these seeds (default every seed that matches)")
     ap.add_argument("--inflation", type=float, default=10.0, help="inflation [percent] (default 10)")
     ap.add_argument("--protocol", default="damped-md", choices=["damped-md", "fire"])
     ap.add_argument("--max-steps", type=int, default=None,
@@ -116,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     commit = git_commit()
     packs = packings(args.runs, args.match)
+    if args.seeds is not None:
+        packs = [p for p in packs if int(json.loads((p / "pack.json").read_text())["parameters"]["seed"]) in args.seeds]
     if not packs:
         raise SystemExit(f"no packing under {args.runs} matches {args.match}")
     own_dirs = [p.parent / f"inflation~{args.inflation:.2f}" for p in packs]
@@ -146,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
               f"per lj length, seeds {f['seeds']}", flush=True)
     payload = {
         "command": command_line(__file__, argv), "commit": commit,
-        "runs": shown_path(args.runs), "match": args.match, "inflation_percent": args.inflation,
+        "runs": shown_path(args.runs), "match": args.match, "seeds_requested": args.seeds,
+        "inflation_percent": args.inflation,
         "workflow_protocol": sorted({r["workflow"]["protocol"] for r in rows}), "new_protocol": args.protocol,
         "max_steps": args.max_steps, "lammps_version": sorted({r.get("lammps_version", "unknown") for r in new}),
         "units": "signed kappa in 1/lj length (sign(kappa2) sqrt|kappa2|); loop_seconds in s; the rest dimensionless",
