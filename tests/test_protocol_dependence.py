@@ -41,6 +41,8 @@ def test_same_protocol_gives_the_workflows_runs_back_and_damped_md_pairs_by_seed
         assert row["new"]["protocol"] == "damped-md" and row["new"]["converged"]
         assert row["new"]["steps"] != row["workflow"]["steps"]  # a different relaxation, not a copy
     assert damped["joint_fits"]["new"]["seeds"] == damped["joint_fits"]["workflow"]["seeds"] == [11, 12]
+    assert damped["joint_fits"]["new_paired"] == damped["joint_fits"]["new"]  # every seed usable under both
+    assert damped["joint_fits"]["workflow_paired"] == damped["joint_fits"]["workflow"]
     # a rerun reuses the finished runs instead of running LAMMPS again; --seeds keeps only those packings
     again = _run(tiny_sweep, tmp_path, "damped-md")
     assert again["seeds"] == damped["seeds"]

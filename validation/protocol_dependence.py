@@ -9,7 +9,8 @@ rank per run, ``--jobs`` at a time), and compares it, seed by seed, with the wor
 inflation of the same packing: contacts changed, signed kappa, delta_bic and class of each
 run (both re-analysed here by :func:`kappamap.analysis.analyse_run` with its defaults), and
 the joint fit of all seeds of each protocol (:func:`kappamap.phasemap.fit_point`, the
-summary's own fit).
+summary's own fit), and both protocols' joint fits of the seeds usable under both
+(``workflow_paired``, ``new_paired``).
 
     .venv/bin/python validation/protocol_dependence.py RUNS_DIR \\
         --match n_atoms~42876/k_n~2000/phi~0.6470 --inflation 10 --protocol damped-md \\
@@ -143,7 +144,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{rows[-1]['new']['signed_kappa']:.3f}, contacts changed "
               f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation']['steps']} steps, "
               f"{'converged' if b.get('converged') else 'NOT converged'})", flush=True)
+    # each protocol's joint fit of its own usable seeds, and both on the seeds usable under both (paired)
     joints = {"workflow": joint(own), "new": joint(new)}
+    both = [i for i, (a, b) in enumerate(zip(own, new)) if not exclusion_reason(a) and not exclusion_reason(b)]
+    joints["workflow_paired"] = joint([own[i] for i in both])
+    joints["new_paired"] = joint([new[i] for i in both])
     for side, f in joints.items():
         print(f"joint fit, {side}: {f['response']}, delta_bic {f['delta_bic']:.1f}, signed kappa "
               f"{f['signed_kappa']:.3f} [{f['signed_kappa_interval'][0]:.3f}, {f['signed_kappa_interval'][1]:.3f}] "
