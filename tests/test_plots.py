@@ -222,10 +222,10 @@ def test_kappa_panels_plot_the_signed_kappa_so_fast_decay_fits_read_negative():
     phase_map = xr.open_dataset(folder / "phase_map.nc")
     k2 = summary.kappa2.values.ravel()
     assert (k2 < 0).any() and (k2 > 0).any()
-    expected = np.sort(signed_kappa(summary.kappa.values.ravel(), k2))
+    expected = np.sort(signed_kappa(k2))
     lo, hi = (np.asarray(v).ravel() for v in signed_kappa_interval(summary))
-    assert np.all(lo <= signed_kappa(summary.kappa.values.ravel(), k2) + 1e-12)
-    assert np.all(hi >= signed_kappa(summary.kappa.values.ravel(), k2) - 1e-12)
+    assert np.all(lo <= signed_kappa(k2) + 1e-12)
+    assert np.all(hi >= signed_kappa(k2) - 1e-12)
     assert np.all(np.sign(lo[k2 < 0]) <= 0) and np.all(hi[k2 < 0] < 0)  # the fast-decay interval is below 0
 
     def drawn(ax):  # y of every errorbar marker on the panel

@@ -15,13 +15,14 @@ import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from .fit import DELTA_BIC_ANOMALOUS, DELTA_BIC_QUASI_ELASTIC, MIN_SIGNAL_SNR, P_ACCEPT_CLASSICAL
 from .fit.heterogeneity import P_SEEDS_DISAGREE
 from .fit.search import shell_basis
 from .phasemap import RESPONSE_CODES
 from .plots import set_ratio_limits
+from .sizescaling import signed_kappa
 
 
 def classification_rule(delta_bic_anomalous: float = DELTA_BIC_ANOMALOUS,
@@ -139,16 +140,6 @@ def _label(value: float) -> str:
 SIGNED_KAPPA_LABEL = "signed kappa [1 / lj length]\n(> 0 screened, < 0 fast decay)"
 
 
-def signed_kappa(kappa: ArrayLike, kappa2: ArrayLike) -> NDArray[np.float64]:
-    """The signed kappa ``sign(kappa2) sqrt|kappa2|`` [1/lj length] from the unsigned ``kappa`` and ``kappa2``.
-
-    ``kappa`` of a fit is sqrt|kappa2| on either branch; plotted as it is, a fit that decays
-    faster than 1/r^2 (kappa2 < 0) would read as screened.
-    """
-    kappa, kappa2 = np.asarray(kappa, dtype=float), np.asarray(kappa2, dtype=float)
-    return np.where(kappa2 < 0, -kappa, kappa)
-
-
 def signed_kappa_interval(table: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Ends of the signed-kappa interval [1/lj length] of each fit of ``table`` (columns or variables).
 
@@ -157,8 +148,7 @@ def signed_kappa_interval(table: Mapping[str, Any]) -> tuple[NDArray[np.float64]
     ``kappa_lo``, ``kappa_hi`` mirrored onto the fit's branch.
     """
     if "kappa2_lo" in table and "kappa2_hi" in table:
-        lo2, hi2 = (np.asarray(table[name], dtype=float) for name in ("kappa2_lo", "kappa2_hi"))
-        return np.sign(lo2) * np.sqrt(np.abs(lo2)), np.sign(hi2) * np.sqrt(np.abs(hi2))
+        return signed_kappa(table["kappa2_lo"]), signed_kappa(table["kappa2_hi"])
     lo, hi = np.asarray(table["kappa_lo"], dtype=float), np.asarray(table["kappa_hi"], dtype=float)
     negative = np.asarray(table["kappa2"], dtype=float) < 0
     return np.where(negative, -hi, lo), np.where(negative, -lo, hi)
@@ -195,7 +185,7 @@ def phase_map_figure(summary: xr.Dataset) -> Figure:
                     continue
                 name = RESPONSE_NAMES.get(int(sub.response), "undetermined")
                 lo, hi = (float(end) for end in signed_kappa_interval(sub))
-                text = (f"{name}\nsigned kappa = {float(signed_kappa(sub.kappa, sub.kappa2)):.3g}\n[{lo:.3g}, "
+                text = (f"{name}\nsigned kappa = {float(signed_kappa(sub.kappa2)):.3g}\n[{lo:.3g}, "
                         f"{hi:.3g}]\ndBIC = {float(sub.delta_bic):.1f}\nseeds {int(sub.n_seeds)}"
                         + (f", fast-decay {float(sub.fast_decay_fraction):.2g}"
                            if "fast_decay_fraction" in sub and float(sub.fast_decay_fraction) > 0 else ""))
@@ -263,8 +253,8 @@ def ensemble_profiles_figure(summary: xr.Dataset) -> Figure:
                 ax_ratio.errorbar(r[ok], d[ok] / cl_sh, yerr=e[ok] / np.abs(cl_sh), fmt="o", ms=3, color="k",
                                   capsize=1.5, label="seed mean")
                 ax_ratio.plot(rr, (a_s * shell_basis(rr, None, k2, r_out)) / (a_c * shell_basis(rr, None, 0.0, r_out)),
-                              "--", color="tab:red", label=f"screened, signed kappa = {float(signed_kappa(sub.kappa, sub.kappa2)):.3g} "
-                                    f"1/lj length")
+                              "--", color="tab:red",
+                              label=f"screened, signed kappa = {float(signed_kappa(sub.kappa2)):.3g} 1/lj length")
                 ax_res.plot(r[ok], (d[ok] - cl_sh) / e[ok], "o-", ms=3, lw=0.7, color="tab:blue", label="classical")
                 ax_res.plot(r[ok], (d[ok] - sc_sh) / e[ok], "s--", ms=3, lw=0.7, color="tab:red", mfc="none",
                             label="screened")
@@ -306,12 +296,12 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
     axes = fig.subplots(1, len(SCATTER_AXES), squeeze=False)[0]
     seeds = phase_map.to_dataframe().reset_index()
     seeds = seeds[np.isfinite(seeds["kappa"])]
-    seeds["signed_kappa"] = signed_kappa(seeds["kappa"], seeds["kappa2"])
+    seeds["signed_kappa"] = signed_kappa(seeds["kappa2"])
     fields = [name for name in ("kappa", "kappa_lo", "kappa_hi", "kappa2", "kappa2_lo", "kappa2_hi", "response")
               if name in summary]
     ensembles = summary[fields + [name for name, _, _ in SCATTER_AXES if name in summary]].to_dataframe().reset_index()
     ensembles = ensembles[np.isfinite(ensembles["kappa"])]
-    ensembles["signed_kappa"] = signed_kappa(ensembles["kappa"], ensembles["kappa2"])
+    ensembles["signed_kappa"] = signed_kappa(ensembles["kappa2"])
     ensembles["signed_lo"], ensembles["signed_hi"] = signed_kappa_interval(ensembles)
     for ax, (name, label, scale) in zip(axes, SCATTER_AXES):
         ax.set_xlabel(label, fontsize=8)
@@ -489,7 +479,7 @@ def crossover_figure(summary: xr.Dataset, calibration: dict | None = None) -> Fi
         x = rows["pressure_over_k_n"].to_numpy()
         marker = markers[index % len(markers)]
         colour = CURVE_COLOURS[index % len(CURVE_COLOURS)]
-        kappa = signed_kappa(rows["kappa"], rows["kappa2"])
+        kappa = signed_kappa(rows["kappa2"])
         kappa_lo, kappa_hi = signed_kappa_interval(rows)
         ax_kappa.plot(x, kappa, "-", color=colour, lw=0.8, alpha=0.6)
         for i, code in enumerate(rows["response"].to_numpy()):
