@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 from kappamap.analysis import analyse_run
 from kappamap.phasemap import exclusion_reason, fit_point
 from kappamap.simulate import run_inflation
+from kappamap.sizescaling import signed_kappa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import command_line, git_commit, shown_path, write_results  # noqa: E402
@@ -49,8 +49,8 @@ FIT_FIELDS = ("response", "delta_bic", "kappa2", "kappa2_lo", "kappa2_hi", "kapp
 
 
 def signed(kappa2: float) -> float:
-    """sign(kappa2) sqrt|kappa2| [1/lj length]."""
-    return math.copysign(math.sqrt(abs(kappa2)), kappa2) if math.isfinite(kappa2) else math.nan
+    """sign(kappa2) sqrt|kappa2| [1/lj length], as a float for the JSON (:func:`kappamap.sizescaling.signed_kappa`)."""
+    return float(signed_kappa(kappa2))
 
 
 def packings(runs: Path, match: list[str]) -> list[Path]:
@@ -134,8 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for a, b in zip(own, new):
         seed = int(a["parameters"]["seed"])
-        rows.append({"seed": seed, "workflow": run_row(a), "new": run_row(b),
-                     "signed_kappa_difference": run_row(b)["signed_kappa"] - run_row(a)["signed_kappa"],
+        row_a, row_b = run_row(a), run_row(b)
+        rows.append({"seed": seed, "workflow": row_a, "new": row_b,
+                     "signed_kappa_difference": row_b["signed_kappa"] - row_a["signed_kappa"],
                      "delta_bic_difference": b["fit"]["delta_bic"] - a["fit"]["delta_bic"]})
         print(f"seed {seed}: {a['inflation']['protocol']} {rows[-1]['workflow']['response']} "
               f"(delta_bic {a['fit']['delta_bic']:.1f}, signed kappa {rows[-1]['workflow']['signed_kappa']:.3f}, "

@@ -39,6 +39,7 @@ import numpy as np
 
 from kappamap.fit.core import REFUSED_LEAVE_ONE_OUT, REFUSED_SEEDS_DISAGREE
 from kappamap.phasemap import exclusion_reason, fit_point, read_records
+from kappamap.sizescaling import signed_kappa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import command_line, git_commit, point_coordinates, point_label, point_of, write_results  # noqa: E402
@@ -98,11 +99,8 @@ def signed_kappa_text(fit: dict[str, Any]) -> str:
     A fit's ``kappa``, ``kappa_lo`` and ``kappa_hi`` are unsigned (sqrt|kappa2|); the signed ends
     come from ``kappa2_lo`` and ``kappa2_hi``, so a fast-decay fit (kappa2 < 0) reads negative.
     """
-    def signed(k2: float) -> float:
-        return math.copysign(math.sqrt(abs(k2)), k2)
-
-    text = (f"signed kappa {signed(fit['kappa2']):.3g} [{signed(fit['kappa2_lo']):.3g}, "
-            f"{signed(fit['kappa2_hi']):.3g}] per lj length")
+    text = (f"signed kappa {signed_kappa(fit['kappa2']):.3g} [{signed_kappa(fit['kappa2_lo']):.3g}, "
+            f"{signed_kappa(fit['kappa2_hi']):.3g}] per lj length")
     return text + (" (kappa2 < 0: fast-decay side)" if fit["kappa2"] < 0 else "")
 
 
