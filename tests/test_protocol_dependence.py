@@ -58,3 +58,41 @@ def test_no_matching_packing_is_refused_by_name(tiny_sweep, tmp_path):
     with pytest.raises(SystemExit, match="no packing"):
         pd.main([str(tiny_sweep / "results" / "runs"), "--match", "k_n~7/", "--work", str(tmp_path),
                  "--out", str(tmp_path / "x.json")])
+
+
+def test_a_capped_relaxation_is_continued_from_its_state_when_the_step_limit_is_raised(tiny_sweep, tmp_path):
+    """A damped-MD run stopped at its step limit, continued from rest at its own state, ends where the
+    uninterrupted run ends (the damped-MD loop restarts from rest anyway); the steps of both parts add up."""
+    runs = str(tiny_sweep / "results" / "runs")
+
+    def run(work: str, max_steps: int) -> dict:
+        out = tmp_path / f"{work}-{max_steps}.json"
+        pd.main([runs, "--match", "k_n~2000/", "--seeds", "11", "--protocol", "damped-md", "--jobs", "1",
+                 "--max-steps", str(max_steps), "--work", str(tmp_path / work), "--out", str(out)])
+        return json.loads(out.read_text())["seeds"][0]["new"]
+
+    direct = run("direct", 2_000_000)
+    assert direct["converged"] and direct["steps_total"] == direct["steps"]
+    cap = direct["steps"] // 2
+    capped = run("parts", cap)
+    assert not capped["converged"] and capped["stop_reason"] == "step limit" and capped["steps_total"] == cap
+    resumed = run("parts", 2_000_000)
+    assert (tmp_path / "parts" / "seed~11" / "inflation~10.00" / "damped-md+resumed-1" / "result.json").exists()
+    assert resumed["converged"] and resumed["steps_total"] == cap + resumed["steps"]
+    assert resumed["steps"] < direct["steps"]  # continued from the capped state, not started again
+    assert resumed["loop_seconds_total"] > resumed["loop_seconds"]
+    assert resumed["contacts_changed_fraction"] == pytest.approx(direct["contacts_changed_fraction"], abs=0.01)
+    assert resumed["signed_kappa"] == pytest.approx(direct["signed_kappa"], abs=0.02)
+    assert run("parts", 2_000_000) == resumed  # cached: no third part
+
+
+def test_resuming_from_another_inflation_is_refused(tiny_sweep, tmp_path):
+    from kappamap.simulate import run_inflation
+
+    pack = next((tiny_sweep / "results" / "runs").rglob("k_n~2000*/**/pack/pack.json")).parent
+    record = json.loads((pack / "pack.json").read_text())
+    other = pack.parent / "inflation~30.00" / "state.dump"
+    if not other.exists():
+        other = next(pack.parent.glob("inflation~*/state.dump"))
+    with pytest.raises(ValueError, match="centre sphere has radius"):
+        run_inflation(record, 12.5, pack, tmp_path / "x", tmp_path / "x.log", resume_from=other)

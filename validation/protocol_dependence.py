@@ -20,7 +20,11 @@ summary's own fit), and both protocols' joint fits of the seeds usable under bot
 ``WORK_DIR`` keeps each new run's dumps, log, profile and ``result.json`` (large; a rerun
 skips the runs whose ``result.json`` exists).  A relaxation that reaches ``--max-steps``
 is kept and flagged (``converged`` false) and left out of its protocol's joint fit, as the
-workflow leaves out a run that did not converge.
+workflow leaves out a run that did not converge.  Run again with a larger ``--max-steps`` (the
+total per inflation), such a run is continued from the state it reached, for the steps left,
+instead of being started again: damped MD zeroes the velocities at its limit, so the
+continuation differs from an uninterrupted run with the larger limit by one more restart from
+rest (the loop restarts from rest after every segment anyway).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from common import command_line, git_commit, shown_path, write_results  # noqa: 
 
 HERE = Path(__file__).resolve().parent
 #: the fields of each run and of each joint fit kept in the results
-RUN_FIELDS = ("steps", "loop_seconds", "converged", "stop_reason", "final_max_force", "contacts_changed_fraction",
+RUN_FIELDS = ("steps", "loop_seconds", "steps_total", "loop_seconds_total", "converged", "stop_reason", "final_max_force", "contacts_changed_fraction",
               "pressure_over_k_n")
 FIT_FIELDS = ("response", "delta_bic", "kappa2", "kappa2_lo", "kappa2_hi", "kappa", "reason", "n_seeds_used")
 
@@ -60,18 +64,42 @@ def packings(runs: Path, match: list[str]) -> list[Path]:
 
 
 def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_steps: int | None) -> dict[str, Any]:
-    """Relax the inflation of one packing with ``protocol`` and analyse it; the result record (cached in ``work``)."""
+    """Relax the inflation of one packing with ``protocol`` and analyse it; the result record (cached in ``work``).
+
+    A cached relaxation that stopped at a step limit below ``max_steps`` is continued from
+    its state (:func:`kappamap.simulate.run_inflation` with ``resume_from``) for the steps
+    that are left, in a sibling directory ``PROTOCOL+resumed-K``; ``steps_total`` and
+    ``loop_seconds_total`` of the record count every part.
+    """
     record = json.loads((pack_dir / "pack.json").read_text())
     seed = int(record["parameters"]["seed"])
-    out = work / f"seed~{seed}" / f"inflation~{inflation:.2f}" / protocol
-    done = out / "result.json"
-    if done.exists():
-        return json.loads(done.read_text())
     record = {**record, "parameters": {**record["parameters"], "protocol": protocol}}
-    run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=max_steps)
-    result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc", out / "profile.png")
-    done.write_text(json.dumps(result))
-    return result
+    base = work / f"seed~{seed}" / f"inflation~{inflation:.2f}"
+    limit = int(max_steps if max_steps is not None else record["parameters"]["max_steps"])
+    out, previous, part = base / protocol, None, 0
+    while True:
+        done = out / "result.json"
+        if done.exists():
+            result = json.loads(done.read_text())
+        else:
+            left = limit - (previous["inflation"]["steps_total"] if previous else 0)
+            resume = None if previous is None else Path(previous["_dir"]) / "state.dump"
+            run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=left, resume_from=resume)
+            result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc", out / "profile.png")
+            infl = result["inflation"]
+            infl["steps_total"] = infl["steps"] + (previous["inflation"]["steps_total"] if previous else 0)
+            infl["loop_seconds_total"] = infl["loop_seconds"] + (
+                previous["inflation"]["loop_seconds_total"] if previous else 0.0)
+            done.write_text(json.dumps(result))
+        result["inflation"].setdefault("steps_total", result["inflation"]["steps"])
+        result["inflation"].setdefault("loop_seconds_total", result["inflation"]["loop_seconds"])
+        result["_dir"] = str(out)
+        capped = result["inflation"].get("stop_reason") == "step limit"
+        if not capped or result["inflation"]["steps_total"] >= limit:
+            result.pop("_dir")
+            return result
+        previous, part = result, part + 1
+        out = base / f"{protocol}+resumed-{part}"
 
 
 def reanalyse(run_dir: Path, work: Path) -> dict[str, Any]:
@@ -143,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
               f"contacts changed {100 * a['inflation']['contacts_changed_fraction']:.1f} %) | {args.protocol} "
               f"{rows[-1]['new']['response']} (delta_bic {b['fit']['delta_bic']:.1f}, signed kappa "
               f"{rows[-1]['new']['signed_kappa']:.3f}, contacts changed "
-              f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation']['steps']} steps, "
+              f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation'].get('steps_total', b['inflation']['steps'])} steps, "
               f"{'converged' if b.get('converged') else 'NOT converged'})", flush=True)
     # each protocol's joint fit of its own usable seeds, and both on the seeds usable under both (paired)
     joints = {"workflow": joint(own), "new": joint(new)}

@@ -414,7 +414,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
 
 def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path, out: Path,
                   log: Path, launcher: Launcher = Launcher(), templates: Path = TEMPLATES,
-                  max_steps: int | None = None) -> dict[str, Any]:
+                  max_steps: int | None = None, resume_from: Path | None = None) -> dict[str, Any]:
     """Inflate the centre sphere of a relaxed packing by ``inflation`` percent and relax.
 
     Parameters
@@ -428,6 +428,12 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     max_steps : int, optional
         Step limit of a damped-MD relaxation; default that of the packing.  FIRE
         uses ``fire.max_iterations`` of the packing's parameters.
+    resume_from : Path, optional
+        ``state.dump`` of an earlier relaxation of this same inflation that reached
+        its step limit: the relaxation starts from its positions and velocities
+        (``resume.in``) instead of the freshly inflated packing, for up to
+        ``max_steps`` more steps.  The record's ``steps`` count this relaxation
+        only; ``resumed_after_steps`` holds the dump's timestep.
 
     Returns
     -------
@@ -449,8 +455,15 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
         **_common_variables(p, out, templates, steps),
     }
     scripts = _scripts(templates, "inflate.in", p, ())
+    resumed_after = None
+    if resume_from is not None:
+        resumed_after = _check_resume_state(Path(resume_from), before, r_in)
+        variables.update(resume_dump=str(resume_from), resume_step=resumed_after)
+        scripts.insert(1, templates / "resume.in")
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
+    if resumed_after is not None:
+        relax["resumed_after_steps"] = resumed_after
     after = read_dump(out / "state.dump")
     state = measure_state(after, p.r_out, p.k_n, p.health_tolerance)
     net_before = contact_network(before.positions, before.column("radius"), p.r_out)
@@ -468,6 +481,17 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     record["converged"] = bool(pack_record["pack"]["converged"] and relax["converged"])
     record["healthy"] = bool(pack_record["pack"]["healthy"] and state["healthy"])
     return record
+
+
+def _check_resume_state(path: Path, before: Dump, r_in: float) -> int:
+    """The timestep of a state to resume from, after checking it is this packing at this inflation."""
+    state = read_dump(path)
+    if not np.array_equal(np.sort(state.ids), np.sort(before.ids)):
+        raise ValueError(f"{path}: its atoms are not those of the packing ({len(state.ids)} against {len(before.ids)})")
+    radius = float(state.atoms.loc[CENTRE_ID, "radius"])
+    if not np.isclose(radius, r_in, rtol=1e-12, atol=0.0):
+        raise ValueError(f"{path}: the centre sphere has radius {radius!r} lj length, this inflation gives {r_in!r}")
+    return int(state.timestep)
 
 
 def _check_masses(dump: Dump) -> None:
