@@ -532,9 +532,11 @@ def crossover_figure(summary: xr.Dataset, calibration: dict | None = None) -> Fi
     ax_kappa.legend(handles, [RESPONSE_NAMES[c] for c in RESPONSE_COLOURS], fontsize=7,
                     title="marker fill: class; edge: curve", title_fontsize=7)
     ax_bic.legend(fontsize=7)
-    many = len(curves) > 8  # the size study has 20 curves: two columns, smaller type
-    ax_frac.legend(fontsize=6 if many else 7, ncol=2 if many else 1,
-                   title="curve (marker and line); grey: measured false rate", title_fontsize=7)
+    # many curves (the size study has 20): beside the panel, where they hide no point
+    many = len(curves) > 8
+    placement = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0} if many else {}
+    ax_frac.legend(fontsize=6 if many else 7, title="curve (marker and line); grey: measured false rate",
+                   title_fontsize=7, **placement)
     fig.suptitle("Crossover along the pressure: dashed line and band = P*/k_n where the fitted anomalous "
                  "fraction crosses one half, with its bootstrap interval over seeds")
     return fig
