@@ -65,10 +65,10 @@ def test_a_capped_relaxation_is_continued_from_its_state_when_the_step_limit_is_
     uninterrupted run ends (the damped-MD loop restarts from rest anyway); the steps of both parts add up."""
     runs = str(tiny_sweep / "results" / "runs")
 
-    def run(work: str, max_steps: int) -> dict:
+    def run(work: str, max_steps: int, *extra: str) -> dict:
         out = tmp_path / f"{work}-{max_steps}.json"
         pd.main([runs, "--match", "k_n~2000/", "--seeds", "11", "--protocol", "damped-md", "--jobs", "1",
-                 "--max-steps", str(max_steps), "--work", str(tmp_path / work), "--out", str(out)])
+                 "--max-steps", str(max_steps), "--work", str(tmp_path / work), "--out", str(out), *extra])
         return json.loads(out.read_text())["seeds"][0]["new"]
 
     direct = run("direct", 2_000_000)
@@ -83,7 +83,9 @@ def test_a_capped_relaxation_is_continued_from_its_state_when_the_step_limit_is_
     assert resumed["loop_seconds_total"] > resumed["loop_seconds"]
     assert resumed["contacts_changed_fraction"] == pytest.approx(direct["contacts_changed_fraction"], abs=0.01)
     assert resumed["signed_kappa"] == pytest.approx(direct["signed_kappa"], abs=0.02)
-    assert run("parts", 2_000_000) == resumed  # cached: no third part
+    figure = tmp_path / "pairs.png"
+    assert run("parts", 2_000_000, "--figure", str(figure)) == resumed  # cached: no third part
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_resuming_from_another_inflation_is_refused(tiny_sweep, tmp_path):

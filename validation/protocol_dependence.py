@@ -83,7 +83,7 @@ def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_s
             result = json.loads(done.read_text())
         else:
             left = limit - (previous["inflation"]["steps_total"] if previous else 0)
-            resume = None if previous is None else Path(previous["_dir"]) / "state.dump"
+            resume = None if previous is None else Path(previous["work_dir"]) / "state.dump"
             run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=left, resume_from=resume)
             result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc", out / "profile.png")
             infl = result["inflation"]
@@ -93,10 +93,9 @@ def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_s
             done.write_text(json.dumps(result))
         result["inflation"].setdefault("steps_total", result["inflation"]["steps"])
         result["inflation"].setdefault("loop_seconds_total", result["inflation"]["loop_seconds"])
-        result["_dir"] = str(out)
+        result["work_dir"] = str(out)  # where its files are (not in result.json)
         capped = result["inflation"].get("stop_reason") == "step limit"
         if not capped or result["inflation"]["steps_total"] >= limit:
-            result.pop("_dir")
             return result
         previous, part = result, part + 1
         out = base / f"{protocol}+resumed-{part}"
@@ -107,8 +106,9 @@ def reanalyse(run_dir: Path, work: Path) -> dict[str, Any]:
     record = json.loads((run_dir / "run.json").read_text())
     out = work / f"seed~{int(record['parameters']['seed'])}" / run_dir.name / "workflow"
     out.mkdir(parents=True, exist_ok=True)
-    return analyse_run(record, run_dir.parent / "pack" / "state.dump", run_dir / "state.dump",
-                       out / "profile.nc", out / "profile.png")
+    result = analyse_run(record, run_dir.parent / "pack" / "state.dump", run_dir / "state.dump",
+                         out / "profile.nc", out / "profile.png")
+    return {**result, "work_dir": str(out)}
 
 
 def run_row(result: dict[str, Any]) -> dict[str, Any]:
@@ -130,6 +130,52 @@ def joint(results: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def pair_figure(own: list[dict[str, Any]], new: list[dict[str, Any]], protocol: str, path: Path) -> None:
+    """r^2 d_r [lj length^3] of each packing under both protocols, one panel per seed (PNG).
+
+    Classically r^2 d_r = A (r_out^3 - r^3) falls monotonically to 0 at the wall; screening
+    makes it rise and turn over.  Each panel's title gives both runs' contacts changed, delta_bic and signed kappa.
+    """
+    import matplotlib
+    import xarray as xr
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(own)
+    cols = min(4, n)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False, sharex=True,
+                             layout="constrained")
+    for ax, a, b in zip(axes.flat, own, new):
+        for result, colour in ((a, "tab:blue"), (b, "tab:red")):
+            with xr.open_dataset(Path(result["work_dir"]) / "profile.nc") as prof:
+                r, d, e = prof["r"].values, prof["d_r"].values, prof["d_r_sem"].values
+            infl, fit = result["inflation"], result["fit"]
+            label = (f"{infl.get('protocol', result['parameters']['protocol'])}: "
+                     f"{100 * infl['contacts_changed_fraction']:.1f} % changed, dBIC {fit['delta_bic']:.1f}, "
+                     f"kappa {signed(fit['kappa2']):.2f}" + ("" if result.get("converged") else " (not converged)"))
+            ax.errorbar(r, r**2 * d, yerr=r**2 * e, fmt="o-", ms=2.5, lw=0.8, color=colour, label=label)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_title(f"seed {int(a['parameters']['seed'])}", fontsize=9)
+        ax.legend(fontsize=6, loc="lower left")
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("r [lj length]", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("r^2 d_r [lj length^3]", fontsize=8)
+    p0 = own[0]["parameters"]
+    fig.suptitle(f"The same packings, inflated by {own[0]['inflation']['inflation_percent']:g} % and relaxed by "
+                 f"{own[0]['parameters']['protocol']} (blue) and {protocol} (red)\nN = {p0['n_atoms']}, k_n = "
+                 f"{p0['k_n']:g} lj pressure, phi = {p0['phi']:g}; kappa in 1/lj length (< 0: fast decay)",
+                 fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", type=Path, help="a workflow's results/runs tree")
@@ -143,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="LAMMPS runs at a time, one rank each (default 2)")
     ap.add_argument("--work", type=Path, required=True, help="directory for the new runs' files")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "protocol_dependence.json")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="also draw r^2 d_r of every packing under both protocols into this PNG")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     commit = git_commit()
@@ -193,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     write_results(args.out, payload)
     print(f"wrote {args.out}")
+    if args.figure is not None:
+        pair_figure(own, new, args.protocol, args.figure)
+        print(f"wrote {args.figure}")
     return 0
 
 
