@@ -81,6 +81,7 @@ def test_a_capped_relaxation_is_continued_from_its_state_when_the_step_limit_is_
     assert resumed["converged"] and resumed["steps_total"] == cap + resumed["steps"]
     assert resumed["steps"] < direct["steps"]  # continued from the capped state, not started again
     assert resumed["loop_seconds_total"] > resumed["loop_seconds"]
+    assert resumed["segments_total"] >= capped["segments_total"] + 1 >= 2  # each part runs its own segments
     assert resumed["contacts_changed_fraction"] == pytest.approx(direct["contacts_changed_fraction"], abs=0.01)
     assert resumed["signed_kappa"] == pytest.approx(direct["signed_kappa"], abs=0.02)
     figure = tmp_path / "pairs.png"

@@ -202,6 +202,7 @@ def test_damped_md_converges_on_static_forces(tiny_pack, tmp_path):
     assert md["protocol"] == "damped-md" and pack["converged"] and pack["healthy"]
     assert pack["final_max_force"] < 1e-7 and pack["final_ke_per_sphere"] < 1e-14
     assert pack["stop_reason"] == "static force tolerance"
+    assert 1 <= pack["segments"] <= pack["steps"] / 100  # each segment runs at least one check interval
     assert pack["compress_steps"] == record["pack"]["compress_steps"]
     # same start, same model, different minimisers: a nearby but distinct state
     assert abs(pack["pressure_over_k_n"] / record["pack"]["pressure_over_k_n"] - 1) < 0.1
@@ -364,4 +365,5 @@ def test_parse_log_stages():
     # a stage sums its runs (damped MD restarts from rest) up to the next marker
     assert stages["relax"].steps == 1000 and stages["relax"].loop_seconds == 3.0
     assert stages["relax"].procs == 2 and stages["relax"].stop_reason == "max iterations"
-    assert stages["report"].steps == 0
+    assert stages["relax"].segments == 2 and stages["compress"].segments == 1  # the 0-step static check is none
+    assert stages["report"].steps == 0 and stages["report"].segments == 0

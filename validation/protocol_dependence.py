@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from kappamap.analysis import analyse_run
+from kappamap.lammps import parse_log
 from kappamap.phasemap import exclusion_reason, fit_point
 from kappamap.simulate import run_inflation
 from kappamap.sizescaling import signed_kappa
@@ -47,7 +48,8 @@ from common import command_line, git_commit, shown_path, write_results  # noqa: 
 
 HERE = Path(__file__).resolve().parent
 #: the fields of each run and of each joint fit kept in the results
-RUN_FIELDS = ("steps", "loop_seconds", "steps_total", "loop_seconds_total", "converged", "stop_reason", "final_max_force", "contacts_changed_fraction",
+RUN_FIELDS = ("steps", "loop_seconds", "steps_total", "loop_seconds_total", "segments_total", "converged",
+              "stop_reason", "final_max_force", "contacts_changed_fraction",
               "pressure_over_k_n")
 FIT_FIELDS = ("response", "delta_bic", "kappa2", "kappa2_lo", "kappa2_hi", "kappa", "reason", "n_seeds_used")
 
@@ -91,8 +93,12 @@ def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_s
             infl["loop_seconds_total"] = infl["loop_seconds"] + (
                 previous["inflation"]["loop_seconds_total"] if previous else 0.0)
             done.write_text(json.dumps(result))
-        result["inflation"].setdefault("steps_total", result["inflation"]["steps"])
-        result["inflation"].setdefault("loop_seconds_total", result["inflation"]["loop_seconds"])
+        infl = result["inflation"]
+        infl.setdefault("steps_total", infl["steps"])
+        infl.setdefault("loop_seconds_total", infl["loop_seconds"])
+        # segments between restarts from rest, from the log where the record predates them
+        infl.setdefault("segments", parse_log((out / "log.lammps").read_text())[1]["relax"].segments)
+        infl["segments_total"] = infl["segments"] + (previous["inflation"]["segments_total"] if previous else 0)
         result["work_dir"] = str(out)  # where its files are (not in result.json)
         capped = result["inflation"].get("stop_reason") == "step limit"
         if not capped or result["inflation"]["steps_total"] >= limit:

@@ -125,13 +125,18 @@ def _sibling_or_path(program: str, python: str) -> str:
 
 @dataclass(frozen=True)
 class StageTiming:
-    """One stage of a LAMMPS script: its name, steps, loop time [s], procs and stop reason."""
+    """One stage of a LAMMPS script: its name, steps, loop time [s], procs, stop reason and segments.
+
+    ``segments`` counts the stage's runs (or minimisations) that took at least one step: for
+    damped MD the segments between its restarts from rest.
+    """
 
     name: str
     steps: int
     loop_seconds: float
     procs: int
     stop_reason: str = ""
+    segments: int = 0
 
 
 @dataclass(frozen=True)
@@ -166,8 +171,9 @@ def parse_log(text: str) -> tuple[str, dict[str, StageTiming]]:
     A stage runs from a ``kappamap-stage: NAME`` line, which the input script
     prints before its ``run`` or ``minimize``, to the next such line; its steps
     and loop seconds are the sums over the ``Loop time`` lines in between (a
-    damped-MD relaxation is several runs), and its stop reason is the last
-    ``Stopping criterion`` line of a ``minimize`` in it ("" for MD).
+    damped-MD relaxation is several runs; ``segments`` counts those with steps), and
+    its stop reason is the last ``Stopping criterion`` line of a ``minimize`` in it
+    ("" for MD).
     """
     match = _VERSION.search(text)
     version = match.group(1).strip() if match else "unknown"
@@ -182,7 +188,8 @@ def parse_log(text: str) -> tuple[str, dict[str, StageTiming]]:
             reasons = [reason for pos, reason in stops if start < pos < end]
             stages[name] = StageTiming(name, sum(int(m.group(3)) for m in inside),
                                        sum(float(m.group(1)) for m in inside),
-                                       int(inside[0].group(2)), reasons[-1] if reasons else "")
+                                       int(inside[0].group(2)), reasons[-1] if reasons else "",
+                                       sum(int(m.group(3)) > 0 for m in inside))
     return version, stages
 
 
