@@ -367,3 +367,86 @@ def test_parse_log_stages():
     assert stages["relax"].procs == 2 and stages["relax"].stop_reason == "max iterations"
     assert stages["relax"].segments == 2 and stages["compress"].segments == 1  # the 0-step static check is none
     assert stages["report"].steps == 0 and stages["report"].segments == 0
+
+
+def test_a_child_started_like_lammps_ends_when_its_parent_is_killed(tmp_path):
+    """LAMMPS is started with die_with_parent: killing the Python process that started it (SIGKILL,
+    so no handler runs) must not leave it running (real processes; LAMMPS itself is not needed)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    pid_file = tmp_path / "child.pid"
+    parent = subprocess.Popen([sys.executable, "-c", (
+        "import subprocess, sys, time\n"
+        "from kappamap.lammps import die_with_parent\n"
+        "child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'], preexec_fn=die_with_parent)\n"
+        f"open({str(pid_file)!r}, 'w').write(str(child.pid))\n"
+        "time.sleep(120)\n")])
+    deadline = time.monotonic() + 30
+    while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child = int(pid_file.read_text())
+    os.kill(child, 0)  # running
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+            # an ended child of an ended parent is a zombie until init reaps it
+            if Path(f"/proc/{child}/stat").read_text().split(")")[-1].split()[0] == "Z":
+                break
+        except (ProcessLookupError, FileNotFoundError):
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        raise AssertionError("the child outlived its killed parent")
+
+
+def test_killing_the_python_that_runs_lammps_ends_lammps(tmp_path):
+    """The real path: a damped-MD packing that cannot converge (tolerances 0) runs in a Python process;
+    that process is killed with SIGKILL; its LAMMPS process (kappamap.driver) must end too."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    log = tmp_path / "log.lammps"
+    parent = subprocess.Popen([sys.executable, "-c", (
+        "from pathlib import Path\n"
+        "from kappamap.simulate import PackParams, run_packing\n"
+        "p = PackParams(n_atoms=200, k_n=2000.0, phi=0.62, drag_ratio=0.0035, seed=3, protocol='damped-md',\n"
+        "               force_tolerance=0.0, ke_tolerance=0.0, max_steps=10**9)\n"
+        f"run_packing(p, Path({str(tmp_path / 'out')!r}), Path({str(log)!r}))\n")])
+
+    def drivers() -> list[int]:
+        found = []
+        for entry in Path("/proc").iterdir():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            except (OSError, ValueError):
+                continue
+            if b"kappamap.driver" in cmdline and str(log).encode() in cmdline:
+                found.append(int(entry.name))
+        return found
+
+    deadline = time.monotonic() + 60
+    while not (log.exists() and "kappamap-stage: relax" in log.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert drivers(), "LAMMPS did not start"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 15
+    while drivers() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = drivers()
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, "LAMMPS outlived the Python process that started it"

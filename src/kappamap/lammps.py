@@ -10,10 +10,12 @@ callback), on one rank or under ``mpirun``/``srun``.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -198,6 +200,24 @@ def error_lines(text: str) -> list[str]:
     return _ERROR.findall(text)
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> None:
+    """In a child process before it runs: end it (SIGTERM) when the process that started it ends.
+
+    Without this a LAMMPS run whose Python parent is killed goes on alone and can later write
+    into a directory that a new run of the same job is using.  Linux only (prctl); elsewhere
+    nothing is done.  Used as ``preexec_fn``: the process that starts LAMMPS has no other threads.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    parent = os.getppid()
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # the parent ended before the request took effect
+        os._exit(1)
+
+
 def run_lammps(launcher: Launcher, scripts: Sequence[Path], variables: Mapping[str, object], log: Path,
                expect_atoms: int, r_out: float, k_n: float, cwd: Path | None = None) -> LammpsRun:
     """Run LAMMPS input scripts in order in one LAMMPS instance and return what its log reports.
@@ -228,7 +248,7 @@ def run_lammps(launcher: Launcher, scripts: Sequence[Path], variables: Mapping[s
     # Snakemake exports OMP_NUM_THREADS = the job's threads; LAMMPS would then
     # report ranks x threads "procs" although only -sf omp styles use threads
     env["OMP_NUM_THREADS"] = str(max(1, launcher.omp_threads))
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env, preexec_fn=die_with_parent)
     wall = time.perf_counter() - start
     text = Path(log).read_text() if Path(log).exists() else ""
     errors = error_lines(text) or error_lines(proc.stdout + proc.stderr)
