@@ -70,8 +70,8 @@ def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_s
 
     A cached relaxation that stopped at a step limit below ``max_steps`` is continued from
     its state (:func:`kappamap.simulate.run_inflation` with ``resume_from``) for the steps
-    that are left, in a sibling directory ``PROTOCOL+resumed-K``; ``steps_total`` and
-    ``loop_seconds_total`` of the record count every part.
+    that are left, in a sibling directory ``PROTOCOL+resumed-K``; ``steps_total``,
+    ``loop_seconds_total`` and ``segments_total`` of the record count every part.
     """
     record = json.loads((pack_dir / "pack.json").read_text())
     seed = int(record["parameters"]["seed"])
@@ -86,8 +86,10 @@ def reinflate(pack_dir: Path, inflation: float, protocol: str, work: Path, max_s
         else:
             left = limit - (previous["inflation"]["steps_total"] if previous else 0)
             resume = None if previous is None else Path(previous["work_dir"]) / "state.dump"
-            run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=left, resume_from=resume)
-            result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc", out / "profile.png")
+            run = run_inflation(record, inflation, pack_dir, out, out / "log.lammps", max_steps=left,
+                                resume_from=resume)
+            result = analyse_run(run, pack_dir / "state.dump", out / "state.dump", out / "profile.nc",
+                                 out / "profile.png")
             infl = result["inflation"]
             infl["steps_total"] = infl["steps"] + (previous["inflation"]["steps_total"] if previous else 0)
             infl["loop_seconds_total"] = infl["loop_seconds"] + (
@@ -225,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
               f"contacts changed {100 * a['inflation']['contacts_changed_fraction']:.1f} %) | {args.protocol} "
               f"{rows[-1]['new']['response']} (delta_bic {b['fit']['delta_bic']:.1f}, signed kappa "
               f"{rows[-1]['new']['signed_kappa']:.3f}, contacts changed "
-              f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation'].get('steps_total', b['inflation']['steps'])} steps, "
+              f"{100 * b['inflation']['contacts_changed_fraction']:.1f} %, {b['inflation']['steps_total']} steps, "
               f"{'converged' if b.get('converged') else 'NOT converged'})", flush=True)
     # each protocol's joint fit of its own usable seeds, and both on the seeds usable under both (paired)
     joints = {"workflow": joint(own), "new": joint(new)}
