@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,8 +23,8 @@ from conftest import REPO
 from kappamap.dump import DumpError, read_dump, write_dump
 from kappamap.files import InputError, atomic_path, json_safe, write_json
 from kappamap.profile import profile_dataset, read_profile, write_profile
-from kappamap.sweep import (RUN_KEYS, derive_seeds, normalise_protocol, protocol_id, read_extra_points,
-                            run_table, sweep_seeds)
+from kappamap.sweep import (RUN_KEYS, TEMPLATES, derive_seeds, normalise_protocol, protocol_id, read_extra_points,
+                            run_table, sweep_seeds, templates_digest)
 from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 from test_profile import make_pair
 
@@ -227,9 +228,31 @@ def test_number_types_do_not_change_the_fingerprint():
     fire_int = {**sim, "fire": {**sim["fire"], "tmax": 4, "delaystep": 20.0}}
     assert protocol_id(fire_int) == protocol_id(sim)
     assert protocol_id({**sim, "fire": {**sim["fire"], "tmax": 5.0}}) != protocol_id(sim)
-    # the default config's fingerprint is the one it had before normalisation (no rerun of old results)
-    raw = json.dumps({k: sim[k] for k in sorted(sim)}, sort_keys=True)
+    # normalised values hash as written: the config's own numbers, in their schema types
+    raw = json.dumps({"simulation": {k: sim[k] for k in sorted(sim)}, "templates": templates_digest()},
+                     sort_keys=True)
     assert protocol_id(sim) == hashlib.sha256(raw.encode()).hexdigest()[:8]
+
+
+def test_a_changed_template_changes_the_fingerprint(tmp_path):
+    """A template's commands are part of the protocol: a changed value moves the runs to a new
+    directory; a comment, a blank line or trailing blanks do not."""
+    sim = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["simulation"]
+    copy = tmp_path / "templates"
+    shutil.copytree(TEMPLATES, copy)
+    assert templates_digest(copy) == templates_digest() and protocol_id(sim, copy) == protocol_id(sim)
+    relax = copy / "relax_fire.in"
+    text = relax.read_text()
+    relax.write_text("# a new comment\n\n" + text.replace("\n", "   \n", 3))
+    assert protocol_id(sim, copy) == protocol_id(sim)
+    lines = text.splitlines()
+    command = next(i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#"))
+    lines[command] += " # an inline remark is part of the command line"
+    relax.write_text("\n".join(lines) + "\n")
+    assert protocol_id(sim, copy) != protocol_id(sim)
+    relax.write_text(text)
+    (copy / "extra.in").write_text("variable unused equal 1\n")  # a new template counts too
+    assert templates_digest(copy) != templates_digest()
 
 
 # ---------------------------------------------------------------- extra_points

@@ -22,6 +22,7 @@ from kappamap.lammps import Launcher, LammpsError, format_value, parse_log, run_
 from kappamap.placement import FILL_MARGIN, random_placement
 from kappamap.simulate import TEMPLATES, FireSettings, PackParams, run_inflation, run_packing
 from kappamap.phasemap import exclusion_reason
+from kappamap.sweep import templates_digest
 from kappamap.wall import hertz_wall_forces
 
 VDFMAX_STOP = "max iterations with v.f negative"
@@ -91,6 +92,7 @@ def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     assert 5.5 < pack["contact_number"] < 8.0
     assert record["lammps_version"] == installed_lammps_version()
     assert record["parameters"]["seed"] == 7
+    assert pack["templates_digest"] == templates_digest(TEMPLATES)  # the LAMMPS inputs that made it
     dump = read_dump(out / "state.dump")
     assert np.all(dump.column("mass") == 1.0)
     assert np.all(np.isin(dump.column("radius"), [0.5, 0.7]))
@@ -141,6 +143,7 @@ def test_inflation_grows_centre_keeps_mass_and_converges(tiny_run):
     record, pack_dir, out = tiny_run
     infl = record["inflation"]
     assert infl["converged"] and record["converged"]
+    assert infl["templates_digest"] == record["pack"]["templates_digest"] == templates_digest(TEMPLATES)
     after = read_dump(out / "state.dump")
     assert after.atoms.loc[1, "radius"] == pytest.approx(0.65, rel=1e-15)
     assert np.all(after.column("mass") == 1.0)

@@ -458,3 +458,46 @@ def test_fixed_pressure_curves_with_two_phis_at_a_size_stop_before_any_job(tmp_p
     bad["size_scaling"]["curves"] = "fixed-phi"
     config.write_text(yaml.safe_dump(bad))
     assert planned_jobs(workdir, "--configfile", str(config)).get("size_scaling") == 1
+
+
+def _metadata_with_digest(workdir: Path, digest: str) -> list[Path]:
+    """Snakemake's records of the outputs whose params hold ``digest``."""
+    found = []
+    for path in (workdir / ".snakemake" / "metadata").iterdir():
+        if digest in "".join(json.loads(path.read_text()).get("params") or []):
+            found.append(path)
+    return found
+
+
+def test_a_change_of_the_analysis_code_reruns_the_analyses_not_lammps(tiny_sweep):
+    """Outputs made by other analysis or aggregation code (their recorded ``code`` param
+    differs from the installed package's digest) are made again; LAMMPS runs are not."""
+    from kappamap.codedigest import aggregation_digest, analysis_digest
+
+    result = sorted((tiny_sweep / "results" / "runs").rglob("result.json"))[0]
+    record = json.loads(result.read_text())
+    assert record["analysis_digest"] == analysis_digest()
+    with xr.open_dataset(tiny_sweep / "results" / "phase_map.nc") as ds:
+        assert ds.attrs["aggregation_digest"] == aggregation_digest()
+        assert set(ds["analysis_digest"].values.ravel()) <= {analysis_digest(), ""}
+    analysed = _metadata_with_digest(tiny_sweep, analysis_digest())
+    aggregated = _metadata_with_digest(tiny_sweep, aggregation_digest())
+    # profile.nc, result.json and profile.png of 8 runs; phase map, summary, report outputs
+    assert len(analysed) == 8 * 3 and len(aggregated) >= 3
+    one_run = [p for p in analysed if str(result.parent.relative_to(tiny_sweep)) in
+               json.loads(p.read_text())["shellcmd"] and "result.json" in json.loads(p.read_text())["shellcmd"]]
+    saved = {p: p.read_text() for p in analysed + aggregated}
+    try:
+        for path in one_run:  # as if an older analysis had made this run's files
+            path.write_text(saved[path].replace(analysis_digest(), "0" * 12))
+        assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {
+            "analyse": 1, "phase_map": 1, "report": 1}
+        for path in one_run:
+            path.write_text(saved[path])
+        for path in aggregated:
+            path.write_text(saved[path].replace(aggregation_digest(), "0" * 12))
+        assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {"phase_map": 1, "report": 1}
+    finally:
+        for path, text in saved.items():
+            path.write_text(text)
+    assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}

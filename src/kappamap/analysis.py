@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .codedigest import analysis_digest
 from .dump import read_dump
 from .fit import fit_dataset
 from .plasticity import non_affine, non_affine_summary
@@ -77,11 +78,14 @@ def analyse_run(record: dict[str, Any], before: str | Path, after: str | Path, p
     ds.attrs["inflation"] = record["inflation"]["inflation_percent"]
     ds.attrs["converged"] = int(bool(record.get("converged")))
     ds.attrs["lammps_version"] = record.get("lammps_version", "unknown")
+    ds.attrs["templates_digest"] = record["inflation"].get("templates_digest", "unknown")
+    ds.attrs["analysis_digest"] = analysis_digest()  # the code that made this file
     write_profile(ds, profile_path)
     fit = fit_dataset(ds, min_count=min_count, r_min=r_min, r_max=r_max, radii=radii)
     figure = plot_run(ds, fit, title=run_title(record))
     figure.savefig(figure_path, dpi=110)
     result = dict(record)
+    result["analysis_digest"] = analysis_digest()
     result["fit"] = fit.to_dict()
     result["fit"]["options"] = {"shell_width": shell_width, "min_count": min_count,
                                 "r_min": r_min, "r_max": r_max, "wall_exclusion": wall_exclusion,

@@ -25,6 +25,7 @@ import xarray as xr
 from xarray.core import dtypes as xr_dtypes
 
 from . import __version__
+from .codedigest import aggregation_digest
 from .crossover import CROSSOVER_ATTRS, CURVE_DIMS, crossover_table
 from .fit import RESPONSES, fit_joint, profile_input
 from .fit.classify import DecisionRule
@@ -117,6 +118,12 @@ TEXT_VARIABLES: dict[str, tuple[tuple[str, ...], str]] = {
     "stop_reason": (("inflation", "stop_reason"), "why the inflation's relaxation stopped (LAMMPS's words "
                                                   "for FIRE)"),
     "pack_stop_reason": (("pack", "stop_reason"), "why the packing's relaxation stopped"),
+    "templates_digest": (("inflation", "templates_digest"), "fingerprint of the LAMMPS input templates that "
+                                                          "ran the inflation (empty: not recorded)"),
+    "pack_templates_digest": (("pack", "templates_digest"), "fingerprint of the LAMMPS input templates that "
+                                                            "made the packing (empty: not recorded)"),
+    "analysis_digest": (("analysis_digest",), "fingerprint of the package code that analysed the run "
+                                              "(kappamap.codedigest; empty: not recorded)"),
 }
 """String variables of the phase map (empty where a record lacks them)."""
 
@@ -324,6 +331,7 @@ def build_phase_map(records: Iterable[Mapping[str, Any]], config: Mapping[str, A
     ds.attrs.update(
         title="kappamap phase map: quasi-elastic versus anomalous response",
         kappamap_version=__version__,
+        aggregation_digest=aggregation_digest(),
         lammps_version=", ".join(versions),
         units_system="LAMMPS units lj",
         conventions="CF-1.8",
@@ -750,7 +758,8 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     ds = xr.merge([ds, crossover], join="outer", compat="no_conflicts")
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
-        kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
+        kappamap_version=__version__, aggregation_digest=aggregation_digest(),
+        units_system="LAMMPS units lj", conventions="CF-1.8",
         fit_radii=str((fit_options or {}).get("radii", "physical")),
         ensemble_fit=("joint fit of all seeds: one kappa2, each seed its own shell covariance and "
                       + ("one shared amplitude" if shared_amplitude else "its own amplitude")),

@@ -427,7 +427,8 @@ def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | 
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse;font-size:80%}}
 td,th{{border:1px solid #ccc;padding:2px 6px}}</style></head><body>
 <h1>kappamap phase map</h1>
-<p>{n_runs} runs; kappamap {html.escape(phase_map.attrs.get('kappamap_version', ''))},
+<p>{n_runs} runs; kappamap {html.escape(phase_map.attrs.get('kappamap_version', ''))}
+(aggregation code {html.escape(phase_map.attrs.get('aggregation_digest', 'not recorded'))}),
 LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities in LAMMPS units lj.</p>
 <p><b>Classification rule.</b> {html.escape(classification_rule)}</p>
 <h2>Error rates of the rules</h2>

@@ -15,7 +15,6 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -43,12 +42,10 @@ from .geometry import (
 )
 from .lammps import Launcher, LammpsRun, run_lammps
 from .placement import random_placement, write_start_data
+from .sweep import TEMPLATES, templates_digest
 
 CENTRE_ID = 1
 """Atom id of the centre sphere in every packing."""
-
-TEMPLATES = Path(str(resources.files("kappamap") / "templates"))
-"""The LAMMPS input templates (package data of kappamap)."""
 
 PROTOCOLS = ("fire", "damped-md")
 """Relaxation protocols: FIRE 2.0 minimisation, or damped Newtonian dynamics (the paper's)."""
@@ -392,6 +389,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     relax["placement_seconds"] = placement_seconds
+    relax["templates_digest"] = templates_digest(templates)  # the LAMMPS inputs that made it
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
     state = measure_state(read_dump(out / "state.dump"), p.r_out, p.k_n, p.health_tolerance)
@@ -463,6 +461,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
         scripts.insert(1, templates / "resume.in")
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
+    relax["templates_digest"] = templates_digest(templates)
     if resumed_after is not None:
         relax["resumed_after_steps"] = resumed_after
     after = read_dump(out / "state.dump")

@@ -26,6 +26,8 @@ import yaml
 from kappamap.files import InputError, check_text_file
 
 EXTRA_POINTS_SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "extra_points.schema.yaml"))
+TEMPLATES = Path(str(resources.files("kappamap") / "templates"))
+"""The LAMMPS input templates (package data of kappamap)."""
 """Schema of one row of the ``extra_points`` TSV."""
 DEFAULT_MAX_RUNS = 20_000
 """Default of ``sweep.max_runs``: larger sweeps are refused before the DAG is built."""
@@ -251,17 +253,34 @@ def normalise_protocol(simulation: Mapping[str, Any], schema: Mapping[str, Any] 
     return out
 
 
-def protocol_id(simulation: Mapping[str, Any]) -> str:
-    """Short fingerprint of the fixed simulation parameters (8 hex digits).
+def templates_digest(templates: str | Path = TEMPLATES) -> str:
+    """Fingerprint of the LAMMPS input templates' content (SHA-256, 12 hex digits).
 
-    Runs made with different protocols (tolerances, damping, step limits, ...)
-    live in different directories, so changing the protocol never overwrites
-    what an earlier protocol computed.
+    Every ``*.in`` file of ``templates`` enters by name and content, without its
+    whole-line comments, blank lines and trailing blanks: editing a comment does not
+    change the fingerprint, changing a command or a value does.
+    """
+    digest = hashlib.sha256()
+    for path in sorted(Path(templates).glob("*.in")):
+        lines = (line.rstrip() for line in path.read_text().splitlines())
+        body = "\n".join(line for line in lines if line and not line.lstrip().startswith("#"))
+        digest.update(f"{path.name}\n{body}\n\0".encode())
+    return digest.hexdigest()[:12]
+
+
+def protocol_id(simulation: Mapping[str, Any], templates: str | Path = TEMPLATES) -> str:
+    """Short fingerprint of the simulation protocol (8 hex digits).
+
+    The protocol is the fixed simulation parameters (tolerances, damping, step
+    limits, ...) and the LAMMPS templates that run them (:func:`templates_digest`).
+    Runs made with different protocols live in different directories, so changing
+    the protocol, in the config or in a template, never overwrites what an earlier
+    protocol computed.
     """
     simulation = normalise_protocol(simulation)
-    canonical_json = json.dumps({k: simulation[k] for k in sorted(simulation)}, sort_keys=True)
+    canonical_json = json.dumps({"simulation": {k: simulation[k] for k in sorted(simulation)},
+                                 "templates": templates_digest(templates)}, sort_keys=True)
     return hashlib.sha256(canonical_json.encode()).hexdigest()[:8]
-
 
 
 ATOM_ITERATION_SECONDS = 1.8e-7

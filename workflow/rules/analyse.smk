@@ -26,6 +26,8 @@ rule analyse:
         runtime=10,
     params:
         analysis=JsonOption(config["analysis"]),
+        # not used by the command: a change of the analysis code reruns the job (params trigger)
+        code=ANALYSIS_DIGEST,
     shell:
         "kappamap analyse {input.record:q} --before {input.before:q} --after {input.after:q}"
         " --profile {output.profile:q} --figure {output.figure:q} --result {output.result:q}"

@@ -10,6 +10,7 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
 
 from kappamap.cli import JsonOption, put_console_script_on_path
+from kappamap.codedigest import aggregation_digest, analysis_digest
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
 from kappamap.simulate import TEMPLATES, PackParams
@@ -46,6 +47,9 @@ except InputError as error:
 PACKS = RUNS.drop_duplicates("pack_id").set_index("pack_id", drop=False)
 # one directory per simulation protocol: changing a fixed parameter adds runs, it never overwrites
 RUN_ROOT = f"results/runs/protocol~{protocol_id(config['simulation'])}"
+# the package code of the analysis and of the aggregation: a change reruns them, not LAMMPS
+ANALYSIS_DIGEST = analysis_digest()
+AGGREGATION_DIGEST = aggregation_digest()
 POINT = "~[^/]+/".join(PACK_KEYS) + "~[^/]+"  # n_atoms~[^/]+/k_n~[^/]+/.../seed~[^/]+
 
 

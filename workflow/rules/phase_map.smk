@@ -22,6 +22,8 @@ rule phase_map:
         runtime=30,
     params:
         analysis=config["analysis"],
+        # a change of the aggregation code reruns the job (params trigger)
+        code=AGGREGATION_DIGEST,
     script:
         "../../scripts/phase_map.py"
 
@@ -66,6 +68,8 @@ rule report:
     resources:
         mem_mb=1000,
         runtime=10,
+    params:
+        code=AGGREGATION_DIGEST,
     script:
         "../../scripts/report.py"
 
@@ -92,5 +96,6 @@ rule size_scaling:
     params:
         # only this rule reads config size_scaling: changing it reruns this job alone
         curves=config["size_scaling"]["curves"],
+        code=AGGREGATION_DIGEST,
     script:
         "../../scripts/size_scaling.py"
