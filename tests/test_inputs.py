@@ -20,6 +20,8 @@ import xarray as xr
 import yaml
 
 from conftest import REPO
+from kappamap.codedigest import (PACKAGE_DIR, PHYSICS_EXCLUDED, SIMULATION_PHYSICS_ENTRY, code_digest, imported_modules,
+                                 simulation_physics_digest)
 from kappamap.dump import DumpError, read_dump, write_dump
 from kappamap.files import InputError, atomic_path, json_safe, write_json
 from kappamap.profile import profile_dataset, read_profile, write_profile
@@ -229,8 +231,8 @@ def test_number_types_do_not_change_the_fingerprint():
     assert protocol_id(fire_int) == protocol_id(sim)
     assert protocol_id({**sim, "fire": {**sim["fire"], "tmax": 5.0}}) != protocol_id(sim)
     # normalised values hash as written: the config's own numbers, in their schema types
-    raw = json.dumps({"simulation": {k: sim[k] for k in sorted(sim)}, "templates": templates_digest()},
-                     sort_keys=True)
+    raw = json.dumps({"simulation": {k: sim[k] for k in sorted(sim)}, "templates": templates_digest(),
+                      "physics_code": simulation_physics_digest()}, sort_keys=True)
     assert protocol_id(sim) == hashlib.sha256(raw.encode()).hexdigest()[:8]
 
 
@@ -253,6 +255,27 @@ def test_a_changed_template_changes_the_fingerprint(tmp_path):
     relax.write_text(text)
     (copy / "extra.in").write_text("variable unused equal 1\n")  # a new template counts too
     assert templates_digest(copy) != templates_digest()
+
+
+def test_the_python_physics_of_a_run_is_part_of_the_fingerprint(tmp_path):
+    """The wall force of FIRE and the random start are Python: a change moves the runs too."""
+    sim = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["simulation"]
+    copy = tmp_path / "kappamap"
+    shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert set(imported_modules(SIMULATION_PHYSICS_ENTRY, copy)) >= {
+        "kappamap.driver", "kappamap.wall", "kappamap.placement", "kappamap.geometry"}
+    assert "kappamap.simulate" not in imported_modules(SIMULATION_PHYSICS_ENTRY, copy)  # records, checks
+    digest = code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED)
+    assert digest == simulation_physics_digest()
+    init = copy / "__init__.py"  # a new version alone runs nothing again
+    init.write_text(init.read_text().replace('__version__ = "', '__version__ = "9'))
+    assert code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED) == digest
+    wall = copy / "wall.py"
+    wall.write_text(wall.read_text() + "\nSCALE = 2.0\n")
+    changed = code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED)
+    assert changed != simulation_physics_digest()
+    assert protocol_id(sim, physics_code=changed) != protocol_id(sim)
+    assert protocol_id(sim, physics_code=simulation_physics_digest()) == protocol_id(sim)
 
 
 # ---------------------------------------------------------------- extra_points

@@ -22,6 +22,7 @@ from kappamap.lammps import Launcher, LammpsError, format_value, parse_log, run_
 from kappamap.placement import FILL_MARGIN, random_placement
 from kappamap.simulate import TEMPLATES, FireSettings, PackParams, run_inflation, run_packing
 from kappamap.phasemap import exclusion_reason
+from kappamap.codedigest import simulation_physics_digest
 from kappamap.sweep import templates_digest
 from kappamap.wall import hertz_wall_forces
 
@@ -93,6 +94,7 @@ def test_packing_converges_with_unit_masses_and_passes_health_check(tiny_pack):
     assert record["lammps_version"] == installed_lammps_version()
     assert record["parameters"]["seed"] == 7
     assert pack["templates_digest"] == templates_digest(TEMPLATES)  # the LAMMPS inputs that made it
+    assert pack["physics_code_digest"] == simulation_physics_digest()
     dump = read_dump(out / "state.dump")
     assert np.all(dump.column("mass") == 1.0)
     assert np.all(np.isin(dump.column("radius"), [0.5, 0.7]))

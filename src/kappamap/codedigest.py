@@ -29,6 +29,14 @@ ANALYSIS_ENTRY = ("kappamap.analysis",)
 """Entry module of a per-run analysis (``kappamap analyse``)."""
 AGGREGATION_ENTRY = ("kappamap.phasemap", "kappamap.report")
 """Entry modules of the phase map, the summary and the report."""
+SIMULATION_PHYSICS_ENTRY = ("kappamap.driver", "kappamap.placement")
+"""Python modules that take part in the physics of a LAMMPS run: the driver, which attaches the
+Hertz wall force of FIRE (``kappamap.wall``), and the random start (with ``kappamap.geometry``:
+radii, masses, wall radius, time step rule).  Part of the protocol fingerprint
+(:func:`kappamap.sweep.protocol_id`); the records and checks of ``kappamap.simulate`` are not."""
+PHYSICS_EXCLUDED = (PACKAGE,)
+"""Left out of the physics digest: the package's ``__init__`` holds only its version, whose
+change alone must not run LAMMPS again."""
 
 
 def module_path(name: str, package_dir: Path = PACKAGE_DIR) -> Path | None:
@@ -101,16 +109,26 @@ def imported_modules(entries: tuple[str, ...], package_dir: Path = PACKAGE_DIR) 
     return dict(sorted(seen.items()))
 
 
-def code_digest(entries: tuple[str, ...], package_dir: Path = PACKAGE_DIR) -> str:
+def code_digest(entries: tuple[str, ...], package_dir: Path = PACKAGE_DIR,
+                exclude: tuple[str, ...] = ()) -> str:
     """SHA-256 (12 hex digits) of the code that ``entries`` run (:func:`imported_modules`).
 
     Each module enters by name and by its lines without comment-only lines, blank
     lines and trailing blanks (a comment does not change the digest; a docstring does).
+    Modules named in ``exclude`` are left out.
     """
     digest = hashlib.sha256()
     for name, path in imported_modules(entries, package_dir).items():
+        if name in exclude:
+            continue
         digest.update(f"{name}\n{_code_lines(path.read_text())}\n\0".encode())
     return digest.hexdigest()[:12]
+
+
+@cache
+def simulation_physics_digest() -> str:
+    """:func:`code_digest` of :data:`SIMULATION_PHYSICS_ENTRY`, for the installed package (computed once)."""
+    return code_digest(SIMULATION_PHYSICS_ENTRY, exclude=PHYSICS_EXCLUDED)
 
 
 @cache

@@ -42,6 +42,7 @@ from .geometry import (
 )
 from .lammps import Launcher, LammpsRun, run_lammps
 from .placement import random_placement, write_start_data
+from .codedigest import simulation_physics_digest
 from .sweep import TEMPLATES, templates_digest
 
 CENTRE_ID = 1
@@ -390,6 +391,7 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     relax["placement_seconds"] = placement_seconds
     relax["templates_digest"] = templates_digest(templates)  # the LAMMPS inputs that made it
+    relax["physics_code_digest"] = simulation_physics_digest()  # and the Python code of its physics
     relax["compress_steps"] = run.stages["compress"].steps
     relax["compress_loop_seconds"] = run.stages["compress"].loop_seconds
     state = measure_state(read_dump(out / "state.dump"), p.r_out, p.k_n, p.health_tolerance)
@@ -462,6 +464,7 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     relax["templates_digest"] = templates_digest(templates)
+    relax["physics_code_digest"] = simulation_physics_digest()
     if resumed_after is not None:
         relax["resumed_after_steps"] = resumed_after
     after = read_dump(out / "state.dump")

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from kappamap.codedigest import simulation_physics_digest
 from kappamap.files import InputError, check_text_file
 
 EXTRA_POINTS_SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "extra_points.schema.yaml"))
@@ -268,18 +269,22 @@ def templates_digest(templates: str | Path = TEMPLATES) -> str:
     return digest.hexdigest()[:12]
 
 
-def protocol_id(simulation: Mapping[str, Any], templates: str | Path = TEMPLATES) -> str:
+def protocol_id(simulation: Mapping[str, Any], templates: str | Path = TEMPLATES,
+                physics_code: str | None = None) -> str:
     """Short fingerprint of the simulation protocol (8 hex digits).
 
     The protocol is the fixed simulation parameters (tolerances, damping, step
-    limits, ...) and the LAMMPS templates that run them (:func:`templates_digest`).
-    Runs made with different protocols live in different directories, so changing
-    the protocol, in the config or in a template, never overwrites what an earlier
-    protocol computed.
+    limits, ...), the LAMMPS templates that run them (:func:`templates_digest`) and
+    the Python code that takes part in the physics (the wall force of FIRE, the random
+    start: ``physics_code``, default
+    :func:`kappamap.codedigest.simulation_physics_digest`).  Runs made with different
+    protocols live in different directories, so changing the protocol, in the config,
+    a template or that code, never overwrites what an earlier protocol computed.
     """
     simulation = normalise_protocol(simulation)
     canonical_json = json.dumps({"simulation": {k: simulation[k] for k in sorted(simulation)},
-                                 "templates": templates_digest(templates)}, sort_keys=True)
+                                 "templates": templates_digest(templates),
+                                 "physics_code": physics_code or simulation_physics_digest()}, sort_keys=True)
     return hashlib.sha256(canonical_json.encode()).hexdigest()[:8]
 
 
