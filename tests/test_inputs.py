@@ -26,7 +26,7 @@ from kappamap.dump import DumpError, read_dump, write_dump
 from kappamap.files import InputError, atomic_path, json_safe, write_json
 from kappamap.profile import profile_dataset, read_profile, write_profile
 from kappamap.sweep import (RUN_KEYS, TEMPLATES, derive_seeds, normalise_protocol, protocol_id, read_extra_points,
-                            run_table, sweep_seeds, templates_digest)
+                            run_table, sweep_seeds, templates_digest, without_step_limits)
 from kappamap.workdir import WorkdirBusy, claim_workdir, release_workdir
 from test_profile import make_pair
 
@@ -230,8 +230,9 @@ def test_number_types_do_not_change_the_fingerprint():
     fire_int = {**sim, "fire": {**sim["fire"], "tmax": 4, "delaystep": 20.0}}
     assert protocol_id(fire_int) == protocol_id(sim)
     assert protocol_id({**sim, "fire": {**sim["fire"], "tmax": 5.0}}) != protocol_id(sim)
-    # normalised values hash as written: the config's own numbers, in their schema types
-    raw = json.dumps({"simulation": {k: sim[k] for k in sorted(sim)}, "templates": templates_digest(),
+    # normalised values hash as written: the config's own numbers, in their schema types (no step limits)
+    physics = without_step_limits(sim)
+    raw = json.dumps({"simulation": {k: physics[k] for k in sorted(physics)}, "templates": templates_digest(),
                       "physics_code": simulation_physics_digest()}, sort_keys=True)
     assert protocol_id(sim) == hashlib.sha256(raw.encode()).hexdigest()[:8]
 
@@ -413,3 +414,31 @@ def test_profile_write_is_atomic(tmp_path, pair):
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
     with xr.open_dataset(path) as back:
         assert back.attrs["centre_id"] == 1
+
+
+def test_step_limits_are_not_in_the_fingerprint():
+    sim = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["simulation"]
+    for changed in ({**sim, "max_steps_pack": 5}, {**sim, "max_steps_inflate": 5},
+                    {**sim, "fire": {**sim["fire"], "max_iterations": 5}}):
+        assert protocol_id(changed) == protocol_id(sim)
+    assert protocol_id({**sim, "check_every": 50}) != protocol_id(sim)  # a setting of the physics
+
+
+def test_a_finished_relaxation_keeps_its_limits_one_that_reached_them_takes_the_new_ones():
+    from dataclasses import asdict, replace
+
+    from kappamap.simulate import PackParams, inflation_limit_kept, limits_kept, stopped_at_limit
+
+    ran = PackParams(n_atoms=500, k_n=2000.0, phi=0.65, drag_ratio=0.0035, seed=1, max_steps=100)
+    now = replace(ran, max_steps=10**6, fire=replace(ran.fire, max_iterations=10**7))
+    converged = {"parameters": asdict(ran), "pack": {"converged": True, "stop_reason": "force tolerance"}}
+    capped = {"parameters": asdict(ran), "pack": {"converged": False, "stop_reason": "max iterations"}}
+    other = {"parameters": asdict(ran), "pack": {"converged": False, "stop_reason": "linesearch alpha is zero"}}
+    assert limits_kept(now, converged) == ran and limits_kept(now, other) == ran  # a larger limit: same run
+    assert limits_kept(now, capped) == now and limits_kept(now, None) == now and limits_kept(now, {}) == now
+    assert stopped_at_limit({"converged": False, "stop_reason": "step limit"})
+    assert not stopped_at_limit({"converged": True, "stop_reason": "step limit"})
+    run = {"inflation": {"converged": True, "stop_reason": "static force tolerance", "max_steps": 50}}
+    assert inflation_limit_kept(10**6, run) == 50
+    run["inflation"].update(converged=False, stop_reason="step limit")
+    assert inflation_limit_kept(10**6, run) == 10**6 and inflation_limit_kept(7, None) == 7

@@ -288,3 +288,45 @@ def test_anomalous_fraction_panel_marks_one_runs_measured_false_rate_at_the_figu
     del missing["rules"]["single run"][str(int(n_atoms))]
     dashed, spans, text = band(crossover_figure(summary, missing))
     assert not dashed and not spans and f"no false-anomalous rate measured at N = {int(n_atoms)}" in text
+
+
+def test_a_sweep_none_of_whose_runs_converged_still_gets_its_summary_and_figures(tmp_path):
+    """Every run left out (stopped at its step limit): the summary keeps the crossover variables of
+    every curve (NaN, with the reason) and every figure and the report are made."""
+    from kappamap.report import crossover_figure
+
+    rng = np.random.default_rng(7)
+    records = []
+    mean, r_mean, r_std = shell_moments(0.0, amp_of(0.0))
+    sem = 2e-4 / R
+    for k_n in (1000.0, 2000.0):
+        for s in range(3):
+            rec = record(s, mean + sem * rng.standard_normal(R.shape), sem, r_mean, r_std, k_n=k_n)
+            rec.update(lammps_version="test", healthy=True, run_dir="", converged=False)
+            rec["inflation"].update(steps=50, converged=False, stop_reason="step limit")
+            records.append(rec)
+    summary, phase_map = build_summary(records), build_phase_map(records)
+    assert summary["p_star"].isnull().all() and (summary["p_star_runs"] == 0).all()
+    assert all("no run of the curve is fitted" in str(v) for v in summary["p_star_reason"].values.ravel())
+    figures = {"crossover": crossover_figure(summary), "map": phase_map_figure(summary),
+               "ensembles": ensemble_profiles_figure(summary), "scatter": kappa_scatter_figure(phase_map, summary)}
+    for name, fig in figures.items():
+        fig.savefig(tmp_path / f"{name}.png")
+    page = html_report(summary, phase_map, [tmp_path / "crossover.png"], "rule")
+    left_out = page.split("Runs left out of the joint fits")[1].split("</ul>")[0]
+    assert left_out.count("<li>") == 6 and "step limit" in left_out
+
+
+def test_an_adapter_that_fails_says_why_in_its_log(tmp_path):
+    """An uncaught exception of a script that logs with log_to_file is in its log file."""
+    import subprocess
+    import sys
+
+    log = tmp_path / "adapter.log"
+    code = ("from kappamap.logs import log_to_file\n"
+            f"log_to_file({str(log)!r}, 'kappamap.test')\n"
+            "raise ValueError('the reason')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 1 and "ValueError: the reason" in proc.stderr
+    text = log.read_text()
+    assert "failed: ValueError: the reason" in text and "Traceback" in text

@@ -180,6 +180,11 @@ def test_fire_iteration_limit_records_lammps_reason_and_not_converged(tiny_pack,
     assert infl["stop_reason"] == "max iterations" and infl["steps"] == 50
     assert infl["converged"] is False and result["converged"] is False
     assert infl["final_max_force"] > 1e-7
+    # the inflation's own limit (the workflow's --max-iterations) overrides the packing's
+    again = run_inflation(record, 30.0, pack_dir, tmp_path / "own", tmp_path / "own.lammps", max_iterations=40)
+    assert again["inflation"]["steps"] == again["inflation"]["max_steps"] == 40
+    assert again["inflation"]["stop_reason"] == "max iterations"
+    assert again["parameters"]["fire"]["max_iterations"] == 50  # the packing's record is not changed
 
 
 def test_fire_vdfmax_stop_records_lammps_reason_and_not_converged(tiny_pack, tmp_path):

@@ -501,3 +501,52 @@ def test_a_change_of_the_analysis_code_reruns_the_analyses_not_lammps(tiny_sweep
         for path, text in saved.items():
             path.write_text(text)
     assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}
+
+
+def test_a_raised_step_limit_reruns_only_the_relaxations_that_reached_the_old_one(tmp_path):
+    """Step limits bound the work, not the physics: they are not in the fingerprint; raising one
+    reruns exactly the relaxations that stopped at the old limit, in the same directory, and a
+    relaxation that converged never runs again for a changed limit (damped MD, real LAMMPS)."""
+    workdir = make_copy(tmp_path / "wf")
+    capped = write_config(workdir / "capped.yaml", sweep={"k_n": [2000.0]},
+                          simulation={"protocol": "damped-md", "max_steps_inflate": 50})
+    snakemake(workdir, "--configfile", str(capped))
+    sim = {**simulation_defaults(), "protocol": "damped-md", "max_steps_inflate": 50}
+    root = workdir / f"results/runs/protocol~{protocol_id(sim)}"
+    runs = sorted(root.rglob("run.json"))
+    assert len(runs) == 4
+    for run in runs:
+        record = json.loads(run.read_text())
+        assert record["pack"]["converged"] and not record["inflation"]["converged"]
+        assert record["inflation"]["stop_reason"] == "step limit" and record["inflation"]["max_steps"] == 50
+    packs = sorted(root.rglob("pack.json"))
+    kept = checksums(packs + [p.parent / "state.dump" for p in packs])
+
+    raised = write_config(workdir / "raised.yaml", sweep={"k_n": [2000.0]},
+                          simulation={"protocol": "damped-md", "max_steps_inflate": 1_000_000})
+    assert protocol_id({**sim, "max_steps_inflate": 1_000_000}) == protocol_id(sim)
+    assert planned_jobs(workdir, "--configfile", str(raised)) == {
+        "inflate": 4, "analyse": 4, "phase_map": 1, "report": 1}
+    outputs = [p for p in planned_outputs(workdir, "--configfile", str(raised)) if p.startswith("results/runs/")]
+    assert outputs and all(p.startswith(str(root.relative_to(workdir))) for p in outputs)
+    # the packings converged: a new packing limit asks nothing of them
+    more_pack = write_config(workdir / "pack.yaml", sweep={"k_n": [2000.0]},
+                             simulation={"protocol": "damped-md", "max_steps_inflate": 50,
+                                         "max_steps_pack": 3_000_000})
+    assert planned_jobs(workdir, "--configfile", str(more_pack)) == {}
+
+    snakemake(workdir, "--configfile", str(raised))
+    assert checksums(kept) == kept
+    for run in runs:
+        record = json.loads(run.read_text())
+        assert record["inflation"]["converged"] and record["inflation"]["max_steps"] == 1_000_000
+    # converged now: neither a lower nor a higher limit runs them again
+    for limit in (50, 5_000_000):
+        other = write_config(workdir / f"other{limit}.yaml", sweep={"k_n": [2000.0]},
+                             simulation={"protocol": "damped-md", "max_steps_inflate": limit})
+        assert planned_jobs(workdir, "--configfile", str(other)) == {}
+
+
+def test_a_changed_fire_iteration_limit_reruns_nothing_that_converged(tiny_sweep, tmp_path):
+    more = write_config(tmp_path / "more.yaml", simulation={"fire": {"max_iterations": 3_000_000}})
+    assert planned_jobs(tiny_sweep, "--configfile", str(more)) == {}

@@ -458,6 +458,8 @@ def _register_inflate(sub: argparse._SubParsersAction) -> None:
                    help="growth of the centre sphere's radius [percent], in (0, 100)")
     p.add_argument("--max-steps", type=int, default=None,
                    help="step limit of a damped-MD relaxation (default: the packing's)")
+    p.add_argument("--max-iterations", type=int, default=None,
+                   help="iteration limit of a FIRE relaxation (default: the packing's fire.max_iterations)")
     p.add_argument("--record", required=True, help="output run record (run.json)")
     _add_run_options(p, lammps=True)
     p.set_defaults(func=_logged(_cmd_inflate))
@@ -478,14 +480,16 @@ def _cmd_inflate(args: argparse.Namespace, log: Any) -> int:
         check_text_file(pack_path.parent / name, f"packing {name} beside the record")
     if not 0.0 < args.inflation < 100.0:
         raise InputError(f"--inflation {args.inflation}: must lie in (0, 100) percent")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise InputError(f"--max-steps {args.max_steps}: must be at least 1")
+    for option, value in (("--max-steps", args.max_steps), ("--max-iterations", args.max_iterations)):
+        if value is not None and value < 1:
+            raise InputError(f"{option} {value}: must be at least 1")
     record_path = check_output_file(args.record, [pack_path])
     lammps_log = check_output_file(args.lammps_log or record_path.parent / "log.lammps")
     launcher, templates = _launcher(args), _templates(args)
     log.info("inflating by %s percent on %d rank(s)", args.inflation, launcher.ranks)
     record = run_inflation(pack_record, args.inflation, pack_dir=pack_path.parent, out=record_path.parent,
-                           log=lammps_log, launcher=launcher, templates=templates, max_steps=args.max_steps)
+                           log=lammps_log, launcher=launcher, templates=templates, max_steps=args.max_steps,
+                           max_iterations=args.max_iterations)
     infl = record["inflation"]
     log.info("relaxation: %d steps, stop: %s, converged = %s, static max force %.3g lj force, "
              "contacts changed %d", infl["steps"], infl["stop_reason"], infl["converged"],

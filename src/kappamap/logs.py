@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
 
@@ -20,4 +21,18 @@ def log_to_file(path: str | Path, name: str = "kappamap", capture_warnings: bool
     if capture_warnings:
         logging.captureWarnings(True)
         logging.getLogger("py.warnings").addHandler(handler)
+    _log_uncaught_exceptions(root)
     return logging.getLogger(name)
+
+
+def _log_uncaught_exceptions(logger: logging.Logger) -> None:
+    """An exception that ends the process goes to ``logger`` too, then to stderr as before: a failed
+    adapter's log says why (Snakemake points to the log)."""
+    previous = sys.excepthook
+
+    def hook(kind, value, traceback):
+        if not issubclass(kind, KeyboardInterrupt):
+            logger.error("failed: %s: %s", kind.__name__, value, exc_info=(kind, value, traceback))
+        previous(kind, value, traceback)
+
+    sys.excepthook = hook

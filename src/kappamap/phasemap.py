@@ -794,10 +794,12 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
         slope, the counts, and ``p_star_reason`` (why a value is NaN or open).
     """
     pressure, anomalous, curve, point = [], [], [], []
+    every_curve = set()
     for record in records:
+        c = _coordinates(record)
+        every_curve.add(tuple(c[k] for k in CURVE_DIMS))
         if exclusion_reason(record):  # never fitted: not converged or not jammed
             continue
-        c = _coordinates(record)
         pressure.append(_pressure_over_k_n(record))
         anomalous.append(_get(record, ("fit", "response")) == "anomalous")
         curve.append(tuple(c[k] for k in CURVE_DIMS))
@@ -808,7 +810,14 @@ def build_crossover(records: list[Mapping[str, Any]], level: float = 0.68, n_boo
                      "p_star_hi": result.p_star_hi, "p_star_slope": result.slope,
                      "p_star_runs": result.n_runs, "p_star_points": result.n_points,
                      "p_star_outside_fraction": result.outside_fraction, "p_star_reason": result.reason})
-    if not rows:  # no run could be fitted
+    # a curve none of whose runs is fitted keeps its place, with NaN and the reason (the summary's
+    # variables do not depend on which runs converged)
+    for key in sorted(every_curve - {tuple(row[k] for k in CURVE_DIMS) for row in rows}):
+        rows.append({**dict(zip(CURVE_DIMS, key)), "p_star": math.nan, "p_star_lo": math.nan,
+                     "p_star_hi": math.nan, "p_star_slope": math.nan, "p_star_runs": 0, "p_star_points": 0,
+                     "p_star_outside_fraction": math.nan,
+                     "p_star_reason": "no run of the curve is fitted (every one left out: not converged or not jammed)"})
+    if not rows:  # no records
         return xr.Dataset()
     ds = dataset_from_table(pd.DataFrame(rows).set_index(list(CURVE_DIMS)))
     for name, (units, long_name) in CROSSOVER_ATTRS.items():

@@ -324,7 +324,8 @@ def kappa_scatter_figure(phase_map: xr.Dataset, summary: xr.Dataset) -> Figure:
         values = seeds[name][np.isfinite(seeds[name])]
         if scale == "log" and (values > 0).all():
             _log_x(ax)
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
     fig.suptitle("Signed kappa of every seed (dots) and of the joint fit of each point's seeds (points with "
                  "their 68 % intervals), coloured by class")
     return fig
@@ -469,6 +470,13 @@ def crossover_figure(summary: xr.Dataset, calibration: dict | None = None) -> Fi
             ax.text(0.5, 0.5, "P/k_n not recorded", ha="center", va="center", transform=ax.transAxes)
         return fig
     frame = frame[np.isfinite(frame["n_seeds"]) & np.isfinite(frame["pressure_over_k_n"])]
+    if "anomalous_fraction" in frame:  # points with a fitted run (the others have no class to draw)
+        frame = frame[np.isfinite(frame["anomalous_fraction"])]
+    if frame.empty:
+        for ax in (ax_kappa, ax_bic, ax_frac):
+            ax.text(0.5, 0.5, "no fitted run: every run is left out\n(not converged or not jammed)",
+                    ha="center", va="center", transform=ax.transAxes)
+        return fig
     curves = frame.groupby(["n_atoms", "k_n", "drag_ratio", "inflation"], sort=True)
     markers = "osD^v<>p"
     for index, (key, rows) in enumerate(curves):

@@ -14,7 +14,7 @@ import json
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,9 @@ ISOSTATIC_CONTACT_NUMBER = 6
 """Z of an isostatic packing of frictionless spheres in 3D (2 d)."""
 
 CONVERGED_STOP = "force tolerance"
+LIMIT_STOPS = frozenset({"step limit", "max iterations", "max force evaluations"})
+"""Stop reasons of a relaxation that reached its step or iteration limit (damped MD; LAMMPS's words
+for FIRE): with a larger limit it would have gone on."""
 """LAMMPS's stopping criterion of a minimisation that reached ``force_tolerance``."""
 
 JAMMING_PRESSURE_FACTOR = 100.0
@@ -361,6 +364,40 @@ def _stage_summary(out: Path, run: LammpsRun, stage: str, launcher: Launcher,
     }
 
 
+def stopped_at_limit(stage: Mapping[str, Any]) -> bool:
+    """Whether a relaxation record (the ``pack`` or ``inflation`` stage) ended at its step limit."""
+    return not stage.get("converged") and stage.get("stop_reason") in LIMIT_STOPS
+
+
+def limits_kept(params: PackParams, record: Mapping[str, Any] | None) -> PackParams:
+    """``params`` with the step limits of an existing packing ``record`` that did not stop at its limit.
+
+    A packing that converged (or stopped for another reason) is the same under any
+    larger limit, so the workflow asks for the limits it ran under and Snakemake's
+    params trigger leaves it alone; a packing that stopped at its limit gets the
+    limits of ``params`` (from the config) and runs again when they changed.  Without
+    a readable record, ``params`` as they are.
+    """
+    try:
+        stage, ran = record["pack"], record["parameters"]
+        if stopped_at_limit(stage):
+            return params
+        fire = replace(params.fire, max_iterations=int(ran["fire"]["max_iterations"]))
+        return replace(params, max_steps=int(ran["max_steps"]), fire=fire)
+    except (TypeError, KeyError, ValueError):
+        return params
+
+
+def inflation_limit_kept(limit: int, record: Mapping[str, Any] | None) -> int:
+    """The step (damped MD) or iteration (FIRE) limit to ask of an inflation: ``limit``, or that of
+    an existing run ``record`` that did not stop at its limit (see :func:`limits_kept`)."""
+    try:
+        stage = record["inflation"]
+        return int(limit) if stopped_at_limit(stage) else int(stage["max_steps"])
+    except (TypeError, KeyError, ValueError):
+        return int(limit)
+
+
 def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launcher(),
                 templates: Path = TEMPLATES) -> dict[str, Any]:
     """Build, compress and relax one packing with ``pack.in``.
@@ -415,7 +452,8 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
 
 def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path, out: Path,
                   log: Path, launcher: Launcher = Launcher(), templates: Path = TEMPLATES,
-                  max_steps: int | None = None, resume_from: Path | None = None) -> dict[str, Any]:
+                  max_steps: int | None = None, max_iterations: int | None = None,
+                  resume_from: Path | None = None) -> dict[str, Any]:
     """Inflate the centre sphere of a relaxed packing by ``inflation`` percent and relax.
 
     Parameters
@@ -427,8 +465,10 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     pack_dir, out, log : Path
         Packing directory (``state.data``, ``state.dump``), output directory, LAMMPS log.
     max_steps : int, optional
-        Step limit of a damped-MD relaxation; default that of the packing.  FIRE
-        uses ``fire.max_iterations`` of the packing's parameters.
+        Step limit of a damped-MD relaxation; default that of the packing.
+    max_iterations : int, optional
+        Iteration limit of a FIRE relaxation; default ``fire.max_iterations`` of the
+        packing's parameters.
     resume_from : Path, optional
         ``state.dump`` of an earlier relaxation of this same inflation that reached
         its step limit: the relaxation starts from its positions and velocities
@@ -447,6 +487,8 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     p = PackParams(**pack_record["parameters"])
+    if p.protocol == "fire" and max_iterations is not None:
+        p = replace(p, fire=replace(p.fire, max_iterations=int(max_iterations)))
     steps = _relax_steps(p, int(max_steps if max_steps is not None else p.max_steps))
     before = read_dump(Path(pack_dir) / "state.dump")
     r_in_before = float(before.atoms.loc[CENTRE_ID, "radius"])

@@ -269,19 +269,38 @@ def templates_digest(templates: str | Path = TEMPLATES) -> str:
     return digest.hexdigest()[:12]
 
 
+STEP_LIMIT_KEYS = ("max_steps_pack", "max_steps_inflate")
+"""Step limits of ``simulation:``: resources, not physics (see :func:`protocol_id`)."""
+FIRE_STEP_LIMIT_KEYS = ("max_iterations",)
+"""The same in ``simulation: fire:``."""
+
+
+def without_step_limits(simulation: Mapping[str, Any]) -> dict[str, Any]:
+    """``simulation`` without its step and iteration limits (:data:`STEP_LIMIT_KEYS`)."""
+    out = {k: v for k, v in simulation.items() if k not in STEP_LIMIT_KEYS}
+    if isinstance(out.get("fire"), Mapping):
+        out["fire"] = {k: v for k, v in out["fire"].items() if k not in FIRE_STEP_LIMIT_KEYS}
+    return out
+
+
 def protocol_id(simulation: Mapping[str, Any], templates: str | Path = TEMPLATES,
                 physics_code: str | None = None) -> str:
     """Short fingerprint of the simulation protocol (8 hex digits).
 
-    The protocol is the fixed simulation parameters (tolerances, damping, step
-    limits, ...), the LAMMPS templates that run them (:func:`templates_digest`) and
+    The protocol is the fixed simulation parameters (tolerances, damping, ...), the LAMMPS templates that run them (:func:`templates_digest`) and
     the Python code that takes part in the physics (the wall force of FIRE, the random
     start: ``physics_code``, default
     :func:`kappamap.codedigest.simulation_physics_digest`).  Runs made with different
     protocols live in different directories, so changing the protocol, in the config,
     a template or that code, never overwrites what an earlier protocol computed.
+
+    The step and iteration limits are left out: they bound the work, not the physics.
+    A relaxation that converged is the same under any larger limit (a serial LAMMPS run
+    repeats bit for bit, and the limit only ends the run), so a changed limit keeps the
+    directory, and the workflow reruns only the relaxations that stopped at their limit
+    (:func:`kappamap.simulate.limits_kept`).
     """
-    simulation = normalise_protocol(simulation)
+    simulation = without_step_limits(normalise_protocol(simulation))
     canonical_json = json.dumps({"simulation": {k: simulation[k] for k in sorted(simulation)},
                                  "templates": templates_digest(templates),
                                  "physics_code": physics_code or simulation_physics_digest()}, sort_keys=True)

@@ -13,7 +13,7 @@ from kappamap.cli import JsonOption, put_console_script_on_path
 from kappamap.codedigest import aggregation_digest, analysis_digest
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
-from kappamap.simulate import TEMPLATES, PackParams
+from kappamap.simulate import TEMPLATES, PackParams, inflation_limit_kept, limits_kept
 from kappamap.sweep import (
     PACK_KEYS,
     expected_seconds,
@@ -65,13 +65,45 @@ RUN_ROWS = RUNS.to_dict("index")
 INFLATIONS = RUNS.groupby("pack_id")["inflation"].apply(list).to_dict()
 
 
+@cache
+def _existing_record(path):
+    """A record this directory already holds (None if absent or unreadable)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def pack_params(wildcards):
-    """Packing parameters of one point (kappamap.simulate.PackParams), as stored in its record."""
+    """Packing parameters of one point (kappamap.simulate.PackParams), as stored in its record.
+
+    A packing that did not stop at its step limit keeps the limits it ran under
+    (kappamap.simulate.limits_kept), so that a changed limit reruns only the packings
+    that reached the old one (the params trigger)."""
     try:
         row = PACK_ROWS[wildcards.point]
     except KeyError:
         raise ValueError(f"{wildcards.point} is not a point of the configured sweep")
-    return JsonOption(asdict(PackParams.from_config(row, config["simulation"])))
+    params = PackParams.from_config(row, config["simulation"])
+    record = _existing_record(f"{RUN_ROOT}/{wildcards.point}/pack/pack.json")
+    return JsonOption(asdict(limits_kept(params, record)))
+
+
+# the inflation's relaxation limit, in the protocol's own unit
+INFLATE_LIMIT_OPTION, INFLATE_LIMIT = (
+    ("--max-iterations", config["simulation"]["fire"]["max_iterations"])
+    if config["simulation"]["protocol"] == "fire"
+    else ("--max-steps", config["simulation"]["max_steps_inflate"])
+)
+
+
+def inflate_limit(wildcards):
+    """Step or iteration limit of one inflation: the config's, or the one an existing run that did
+    not stop at its limit ran under (kappamap.simulate.inflation_limit_kept)."""
+    record = _existing_record(
+        f"{RUN_ROOT}/{wildcards.point}/inflation~{wildcards.inflation}/run.json"
+    )
+    return inflation_limit_kept(INFLATE_LIMIT, record)
 
 
 @cache

@@ -53,10 +53,11 @@ rule inflate:
         **lammps_resources("inflate"),
     params:
         inflation=inflation_value,
-        max_steps=config["simulation"]["max_steps_inflate"],
+        limit_option=INFLATE_LIMIT_OPTION,
+        limit=inflate_limit,
         lammps_dir=LAMMPS_DIR,
     shell:
-        "kappamap inflate {input.record:q} --inflation {params.inflation} --max-steps {params.max_steps}"
+        "kappamap inflate {input.record:q} --inflation {params.inflation} {params.limit_option} {params.limit}"
         " --record {output.record:q}"
         " --templates {params.lammps_dir:q} --lammps-log {log.lammps:q} --log {log.kappamap:q}"
         " --ranks {threads} --mpi {resources.lammps_mpi} --omp-threads {resources.lammps_omp_threads}"

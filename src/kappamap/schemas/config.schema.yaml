@@ -159,7 +159,7 @@ properties:
             enum: [eulerimplicit, verlet, leapfrog, eulerexplicit]
             default: eulerimplicit
           max_iterations:
-            description: Iteration limit of each FIRE relaxation (packing and inflation); reaching it gives converged = false.
+            description: Iteration limit of each FIRE relaxation (packing and inflation); reaching it gives converged = false. Not part of the protocol fingerprint; raising it reruns only the relaxations that reached the old limit.
             unit: iterations
             type: integer
             minimum: 1
@@ -212,14 +212,14 @@ properties:
         maximum: 1.0
         default: 1.0e-14
       max_steps_pack:
-        description: Step limit of the packing's damped-MD relaxation (after compression); reaching it gives converged = false.
+        description: Step limit of the packing's damped-MD relaxation (after compression); reaching it gives converged = false. Not part of the protocol fingerprint; raising it reruns only the packings that reached the old limit.
         unit: time steps
         type: integer
         minimum: 1
         maximum: 1000000000
         default: 2000000
       max_steps_inflate:
-        description: Step limit of the damped-MD relaxation after inflation; reaching it gives converged = false.
+        description: Step limit of the damped-MD relaxation after inflation; reaching it gives converged = false. Not part of the protocol fingerprint; raising it reruns only the inflations that reached the old limit.
         unit: time steps
         type: integer
         minimum: 1
