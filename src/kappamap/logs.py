@@ -29,10 +29,13 @@ def _log_uncaught_exceptions(logger: logging.Logger) -> None:
     """An exception that ends the process goes to ``logger`` too, then to stderr as before: a failed
     adapter's log says why (Snakemake points to the log)."""
     previous = sys.excepthook
+    if getattr(previous, "kappamap_logger", None) is logger:  # once per process
+        return
 
     def hook(kind, value, traceback):
         if not issubclass(kind, KeyboardInterrupt):
             logger.error("failed: %s: %s", kind.__name__, value, exc_info=(kind, value, traceback))
         previous(kind, value, traceback)
 
+    hook.kappamap_logger = logger
     sys.excepthook = hook

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .codedigest import simulation_physics_digest
 from .contacts import (
     contact_changes,
     contact_network,
@@ -42,7 +43,6 @@ from .geometry import (
 )
 from .lammps import Launcher, LammpsRun, run_lammps
 from .placement import random_placement, write_start_data
-from .codedigest import simulation_physics_digest
 from .sweep import TEMPLATES, templates_digest
 
 CENTRE_ID = 1
@@ -58,10 +58,10 @@ ISOSTATIC_CONTACT_NUMBER = 6
 """Z of an isostatic packing of frictionless spheres in 3D (2 d)."""
 
 CONVERGED_STOP = "force tolerance"
+"""LAMMPS's stopping criterion of a minimisation that reached ``force_tolerance``."""
 LIMIT_STOPS = frozenset({"step limit", "max iterations", "max force evaluations"})
 """Stop reasons of a relaxation that reached its step or iteration limit (damped MD; LAMMPS's words
 for FIRE): with a larger limit it would have gone on."""
-"""LAMMPS's stopping criterion of a minimisation that reached ``force_tolerance``."""
 
 JAMMING_PRESSURE_FACTOR = 100.0
 """A packing is jammed when its wall pressure exceeds this many times the pressure that

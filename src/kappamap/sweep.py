@@ -27,9 +27,9 @@ from kappamap.codedigest import simulation_physics_digest
 from kappamap.files import InputError, check_text_file
 
 EXTRA_POINTS_SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "extra_points.schema.yaml"))
+"""Schema of one row of the ``extra_points`` TSV."""
 TEMPLATES = Path(str(resources.files("kappamap") / "templates"))
 """The LAMMPS input templates (package data of kappamap)."""
-"""Schema of one row of the ``extra_points`` TSV."""
 DEFAULT_MAX_RUNS = 20_000
 """Default of ``sweep.max_runs``: larger sweeps are refused before the DAG is built."""
 
