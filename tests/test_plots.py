@@ -103,6 +103,9 @@ def test_report_figures_show_classes_and_intervals(summary_and_map, tmp_path):
         assert (tmp_path / f"{name}.png").stat().st_size > 5000
     page = html_report(summary, phase_map, [tmp_path / "pm.png"], "rule")
     assert "kappa_lo" in page and "fast_decay_fraction" in page
+    # the crossover of each of the fixture's 2 curves, with its unit
+    crossover = page.split("Crossover pressure P*/k_n of every curve")[1].split("</table>")[0]
+    assert crossover.count("<tr>") == 1 + 2 and "p_star_lo" in crossover and "dimensionless" in crossover
 
 
 def test_log_axes_spanning_about_a_decade_have_readable_minor_labels():
@@ -315,6 +318,8 @@ def test_a_sweep_none_of_whose_runs_converged_still_gets_its_summary_and_figures
     page = html_report(summary, phase_map, [tmp_path / "crossover.png"], "rule")
     left_out = page.split("Runs left out of the joint fits")[1].split("</ul>")[0]
     assert left_out.count("<li>") == 6 and "step limit" in left_out
+    crossover = page.split("Crossover pressure P*/k_n of every curve")[1].split("</table>")[0]
+    assert crossover.count("<tr>") == 1 + 2 and crossover.count("no run of the curve is fitted") == 2
 
 
 def test_an_adapter_that_fails_says_why_in_its_log(tmp_path):

@@ -381,9 +381,10 @@ def _png_base64(path: str | Path) -> str:
     return base64.b64encode(Path(path).read_bytes()).decode()
 
 
-def _table(ds: xr.Dataset, names: list[str]) -> str:
+def _table(ds: xr.Dataset, names: list[str], required: str = "n_seeds") -> str:
+    """HTML table of ``names`` over their dimensions, the rows without ``required`` left out."""
     frame = ds[names].to_dataframe().reset_index()
-    frame = frame.dropna(subset=["n_seeds"]) if "n_seeds" in frame else frame
+    frame = frame.dropna(subset=[required]) if required in frame else frame
     head = "".join(
         f"<th>{html.escape(c)}<br><small>{html.escape(str(ds[c].attrs.get('units', '')))}</small></th>"
         for c in frame.columns)
@@ -402,10 +403,26 @@ def _table(ds: xr.Dataset, names: list[str]) -> str:
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
 
 
+CROSSOVER_COLUMNS = ("p_star", "p_star_lo", "p_star_hi", "p_star_slope", "p_star_runs", "p_star_points",
+                     "p_star_outside_fraction", "p_star_reason")
+"""The summary's crossover variables, one row per curve in the report."""
+
+
+def crossover_table(summary: xr.Dataset) -> str:
+    """HTML table of the crossover P*/k_n of every curve (N, k_n, drag ratio, inflation) of ``summary``."""
+    names = [c for c in CROSSOVER_COLUMNS if c in summary]
+    if "p_star" not in names:
+        return "<p>no crossover in the summary</p>"
+    # the outer join with the ensembles spans every combination of the curve coordinates: only the
+    # curves that were fitted or reported have a run count
+    return _table(summary, names, required="p_star_runs")
+
+
 def html_report(summary: xr.Dataset, phase_map: xr.Dataset, figures: list[str | Path],
                 classification_rule: str, gallery: list[tuple[str, str]] | None = None) -> str:
-    """An HTML page: the figures (embedded), the ensemble table, the runs left out of the fits, and a
-    gallery of the per-run figures (linked by their paths relative to the page)."""
+    """An HTML page: the figures (embedded), the ensemble table, the crossover of every curve, the runs
+    left out of the fits, and a gallery of the per-run figures (linked by their paths relative to the
+    page)."""
     n_runs = int(np.isfinite(phase_map.steps).sum())
     if "excluded_reason" in phase_map:
         reasons = phase_map.excluded_reason.to_dataframe()
@@ -438,6 +455,9 @@ LAMMPS {html.escape(phase_map.attrs.get('lammps_version', ''))}. All quantities 
 {images}
 <h2>Seed ensembles (joint fit of all seeds of a point)</h2>
 {_table(summary, columns)}
+<h2>Crossover pressure P*/k_n of every curve (fixed N, k_n, drag ratio, inflation; along phi, from the
+runs' classes; NaN with the reason where there is none)</h2>
+{crossover_table(summary)}
 <h2>Runs left out of the joint fits and the crossover (not converged or not jammed; kept in the map,
 flagged)</h2><ul>{flagged}</ul>
 <h2>Runs that failed the pressure-ratio health check</h2><ul>{sick}</ul>
