@@ -71,8 +71,8 @@ def _imported(name: str, source: str, is_package: bool) -> set[str]:
     return {m for m in found if m == PACKAGE or m.startswith(PACKAGE + ".")}
 
 
-def _code_lines(source: str) -> str:
-    """``source`` without comment-only lines, blank lines and trailing blanks."""
+def code_lines(source: str) -> str:
+    """``source`` without comment-only lines (``#``: Python and LAMMPS), blank lines and trailing blanks."""
     lines = (line.rstrip() for line in source.splitlines())
     return "\n".join(line for line in lines if line and not line.lstrip().startswith("#"))
 
@@ -121,7 +121,7 @@ def code_digest(entries: tuple[str, ...], package_dir: Path = PACKAGE_DIR,
     for name, path in imported_modules(entries, package_dir).items():
         if name in exclude:
             continue
-        digest.update(f"{name}\n{_code_lines(path.read_text())}\n\0".encode())
+        digest.update(f"{name}\n{code_lines(path.read_text())}\n\0".encode())
     return digest.hexdigest()[:12]
 
 

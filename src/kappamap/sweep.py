@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from kappamap.codedigest import simulation_physics_digest
+from kappamap.codedigest import code_lines, simulation_physics_digest
 from kappamap.files import InputError, check_text_file
 
 EXTRA_POINTS_SCHEMA = Path(str(resources.files("kappamap") / "schemas" / "extra_points.schema.yaml"))
@@ -263,9 +263,7 @@ def templates_digest(templates: str | Path = TEMPLATES) -> str:
     """
     digest = hashlib.sha256()
     for path in sorted(Path(templates).glob("*.in")):
-        lines = (line.rstrip() for line in path.read_text().splitlines())
-        body = "\n".join(line for line in lines if line and not line.lstrip().startswith("#"))
-        digest.update(f"{path.name}\n{body}\n\0".encode())
+        digest.update(f"{path.name}\n{code_lines(path.read_text())}\n\0".encode())
     return digest.hexdigest()[:12]
 
 
