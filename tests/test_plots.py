@@ -320,6 +320,9 @@ def test_a_sweep_none_of_whose_runs_converged_still_gets_its_summary_and_figures
     assert left_out.count("<li>") == 6 and "step limit" in left_out
     crossover = page.split("Crossover pressure P*/k_n of every curve")[1].split("</table>")[0]
     assert crossover.count("<tr>") == 1 + 2 and crossover.count("no run of the curve is fitted") == 2
+    # the coordinate columns say their units
+    head = crossover.split("</tr>")[0]
+    assert "k_n<br><small>lj pressure</small>" in head and "inflation<br><small>percent</small>" in head
 
 
 def test_an_adapter_that_fails_says_why_in_its_log(tmp_path):

@@ -157,6 +157,9 @@ def test_console_script_writes_netcdf_and_figure(tmp_path, capsys):
     assert (tmp_path / "size_scaling.png").stat().st_size > 0 and (tmp_path / "size_scaling.pdf").exists()
     with xr.open_dataset(out) as ds:
         assert set(CURVE_DIMS) | {"n_atoms"} <= set(ds.dims)
+        # the synthetic summary's coordinates have no attributes: the size scaling labels its own
+        assert ds.k_n.attrs["units"] == "lj pressure" and ds.inflation.attrs["units"] == "percent"
+        assert ds.n_atoms.attrs["units"] == "dimensionless"
         assert float(ds.kappa_inf.sel(k_n=2000.0, phi=0.647, drag_ratio=0.0035, inflation=10.0)) == \
             pytest.approx(0.7, abs=1e-9)
     assert "kappa_inf = 0.7" in capsys.readouterr().out

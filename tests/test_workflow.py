@@ -126,6 +126,11 @@ def test_tiny_sweep_phase_map(tiny_sweep):
         assert ((ds.nonaffine_fraction >= 0) & (ds.nonaffine_fraction <= 1)).all()
     with xr.open_dataset(tiny_sweep / "results" / "phase_map_summary.nc") as summary:
         assert (summary.n_seeds.values == 2).all()
+        # every number carries its unit: the coordinates, and every numeric variable
+        for name in summary.coords:
+            assert summary[name].attrs.get("units") and summary[name].attrs.get("long_name"), name
+        for name, var in summary.data_vars.items():
+            assert var.dtype.kind not in "iuf" or var.attrs.get("units"), name
         assert "ensemble_d_r" in summary and summary.attrs["ensemble_sem_method"] == "pooled"
         assert set(np.unique(summary.response.values)) <= {0, 1, 2, 3}
         # one crossover per curve (N, k_n, drag, inflation); the tiny sweep has one phi, so none inside it
@@ -398,6 +403,8 @@ def write_pressure_config(workdir: Path, name: str, curves: str) -> Path:
 def size_scaling_file(workdir: Path) -> dict:
     """What results/size_scaling.nc says about its curves."""
     with xr.open_dataset(workdir / "results" / "size_scaling.nc") as ds:
+        assert all(ds[c].attrs.get("units") for c in ds.coords), {c: ds[c].attrs for c in ds.coords}
+        assert all(v.attrs.get("units") for v in ds.data_vars.values() if v.dtype.kind in "iuf")
         return {"curves": ds.attrs["curves"], "dims": set(ds.dims),
                 "phi": ds["phi"].values.ravel().tolist(), "n_atoms": ds["n_atoms"].values.tolist(),
                 "n_sizes": ds["n_sizes"].values.ravel().tolist()}

@@ -49,6 +49,7 @@ COORD_ATTRS: dict[str, tuple[str, str]] = {
     "drag_ratio": ("dimensionless", "drag damping ratio gamma_drag / (2 sqrt(m k_n))"),
     "inflation": ("percent", "growth of the centre sphere's radius"),
     "seed": ("dimensionless", "seed of the random starting configuration"),
+    "shell": ("dimensionless", "index of the radial shell of the display profile, from the centre"),
 }
 
 # name: (path in the result record, units, long_name)
@@ -264,10 +265,16 @@ def dataset_from_table(table: pd.DataFrame) -> xr.Dataset:
     return xr.Dataset(data_vars, coords=coords)
 
 
-def _annotate(ds: xr.Dataset) -> xr.Dataset:
+def label_coordinates(ds: xr.Dataset) -> xr.Dataset:
+    """Set the ``units`` and ``long_name`` of every coordinate of ``ds`` named in :data:`COORD_ATTRS` (in place)."""
     for name, (units, long_name) in COORD_ATTRS.items():
         if name in ds.coords:
             ds[name].attrs.update(units=units, long_name=long_name)
+    return ds
+
+
+def _annotate(ds: xr.Dataset) -> xr.Dataset:
+    label_coordinates(ds)
     for name, (_, units, long_name) in VARIABLES.items():
         if name in ds:
             ds[name].attrs.update(units=units, long_name=long_name)
@@ -755,7 +762,7 @@ def build_summary(records: list[Mapping[str, Any]], fit_options: Mapping[str, An
     })
     for name, (units, long_name) in attrs.items():
         ds[name].attrs.update(units=units, long_name=long_name)
-    ds = xr.merge([ds, crossover], join="outer", compat="no_conflicts")
+    ds = label_coordinates(xr.merge([ds, crossover], join="outer", compat="no_conflicts"))
     ds.attrs.update(
         title="kappamap seed ensembles: joint fit of all seeds of every point, class fractions",
         kappamap_version=__version__, aggregation_digest=aggregation_digest(),

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 from scipy import stats
 
 from . import __version__
+from .phasemap import label_coordinates
 
 SIZE_DIM = "n_atoms"
 """The summary dimension that is the size."""
@@ -360,6 +361,7 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
     for name in (SIZE_DIM, *dims):
         if name in summary.coords:
             ds[name].attrs.update(summary[name].attrs)
+    label_coordinates(ds)  # also for a summary written before its coordinates carried units
     ds.attrs.update(
         title="kappamap size scaling: kappa and delta_bic of the joint seed fits against N, and kappa_inf",
         kappamap_version=__version__, units_system="LAMMPS units lj", conventions="CF-1.8",
