@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from kappamap.codedigest import (AGGREGATION_ENTRY, ANALYSIS_ENTRY, PACKAGE_DIR, code_digest,
-                                 imported_modules)
+from kappamap.codedigest import (AGGREGATION_ENTRY, ANALYSIS_ENTRY, PACKAGE_DIR, analysis_digest,
+                                 code_digest, imported_modules)
 
 
 @pytest.mark.parametrize("entries", [ANALYSIS_ENTRY, AGGREGATION_ENTRY])
@@ -61,3 +61,16 @@ def test_parent_packages_and_from_package_imports_are_followed(tmp_path):
     (pkg / "entry.py").write_text("from kappamap.sub import leaf\n")
     found = imported_modules(("kappamap.entry",), pkg)
     assert list(found) == ["kappamap", "kappamap.entry", "kappamap.other", "kappamap.sub", "kappamap.sub.leaf"]
+
+
+def test_records_of_other_analysis_code_are_named_and_refused():
+    """A map holds one analysis code: records with another digest, or none, are stale."""
+    from kappamap.phasemap import StaleAnalysisError, require_current_analyses, stale_analyses
+
+    digest = analysis_digest()
+    records = [{"analysis_digest": digest, "run_dir": "a"}, {"analysis_digest": "0" * 12, "run_dir": "b"},
+               {"run_dir": "c"}, {"analysis_digest": digest}]
+    assert stale_analyses(records, digest) == [("b", "0" * 12), ("c", "not recorded")]
+    require_current_analyses([records[0], records[3]])  # the installed code's digest by default
+    with pytest.raises(StaleAnalysisError, match=r"2 of 4 run records .* for example b \(analysis code 0{12}\)"):
+        require_current_analyses(records)

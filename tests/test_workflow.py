@@ -314,6 +314,7 @@ def test_failed_lammps_run_fails_its_job_only(tmp_path):
         missing = json.loads(ds.attrs["missing_runs"])
         assert len(missing) == 2 and all("seed~11" in m for m in missing)
         assert list(ds.seed.values) == [12]
+        assert json.loads(ds.attrs["stale_analyses"]) == {}
         assert np.isfinite(ds.kappa.values).all()
     assert not (workdir / "results" / "phase_map.nc").exists()
 
@@ -508,6 +509,34 @@ def test_a_change_of_the_analysis_code_reruns_the_analyses_not_lammps(tiny_sweep
         for path, text in saved.items():
             path.write_text(text)
     assert planned_jobs(tiny_sweep, "--configfile", "tiny.yaml") == {}
+
+
+def test_results_copied_without_metadata_are_not_mapped_with_other_analysis_code(tiny_sweep, tmp_path):
+    """Without Snakemake's metadata (results copied from elsewhere) the params trigger cannot see
+    that a run was analysed by other code: the phase map refuses the record, says how to refit, and
+    the partial map leaves it out; --forcerun analyse is the refit (all 8 analyses, no LAMMPS)."""
+    from kappamap.codedigest import analysis_digest
+
+    workdir = make_copy(tmp_path / "wf")
+    shutil.copy(tiny_sweep / "tiny.yaml", workdir / "tiny.yaml")
+    shutil.copytree(tiny_sweep / "results", workdir / "results")  # copy2: the files keep their times
+    assert not (workdir / ".snakemake").exists()
+    result = sorted((workdir / "results" / "runs").rglob("result.json"))[0]
+    record = json.loads(result.read_text())
+    record["analysis_digest"] = "0" * 12  # as if an older analysis code had made this run's result
+    result.write_text(json.dumps(record))  # newer than the phase map: it is rebuilt
+    assert planned_jobs(workdir, "--configfile", "tiny.yaml") == {"phase_map": 1, "report": 1}
+    proc = snakemake(workdir, "--configfile", "tiny.yaml", check=False)
+    assert proc.returncode != 0
+    log = (workdir / "results" / "logs" / "phase_map.log").read_text()
+    assert "1 of 8 run records were analysed by other analysis code" in log
+    assert analysis_digest() in log and "0" * 12 in log and "--forcerun analyse" in log
+    with xr.open_dataset(workdir / "results" / "phase_map.partial.nc") as ds:
+        stale = json.loads(ds.attrs["stale_analyses"])
+        assert list(stale.values()) == ["0" * 12] and Path(next(iter(stale))) == result.parent
+        assert int(np.isfinite(ds.kappa.values).sum()) == 7
+    assert planned_jobs(workdir, "--configfile", "tiny.yaml", "--forcerun", "analyse") == {
+        "analyse": 8, "phase_map": 1, "report": 1}
 
 
 def test_a_raised_step_limit_reruns_only_the_relaxations_that_reached_the_old_one(tmp_path):

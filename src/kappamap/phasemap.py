@@ -25,7 +25,7 @@ import xarray as xr
 from xarray.core import dtypes as xr_dtypes
 
 from . import __version__
-from .codedigest import aggregation_digest
+from .codedigest import aggregation_digest, analysis_digest
 from .crossover import CROSSOVER_ATTRS, CURVE_DIMS, crossover_table
 from .fit import RESPONSES, fit_joint, profile_input
 from .fit.classify import DecisionRule
@@ -127,6 +127,45 @@ TEXT_VARIABLES: dict[str, tuple[tuple[str, ...], str]] = {
                                               "(kappamap.codedigest; empty: not recorded)"),
 }
 """String variables of the phase map (empty where a record lacks them)."""
+
+
+class StaleAnalysisError(ValueError):
+    """Run records analysed by other analysis code than the installed package's."""
+
+
+def stale_analyses(records: Sequence[Mapping[str, Any]], digest: str) -> list[tuple[str, str]]:
+    """``(run_dir, recorded digest)`` of every record not analysed by the analysis code ``digest``.
+
+    A record without ``analysis_digest`` (made before it was recorded) counts as stale,
+    with the recorded digest ``"not recorded"``.
+    """
+    out = []
+    for position, record in enumerate(records):
+        recorded = record.get("analysis_digest")
+        if recorded != digest:
+            out.append((str(record.get("run_dir", f"record #{position}")), str(recorded or "not recorded")))
+    return out
+
+
+def require_current_analyses(records: Sequence[Mapping[str, Any]], digest: str | None = None) -> None:
+    """Raise :class:`StaleAnalysisError` unless every record was analysed by the analysis code ``digest``.
+
+    ``digest`` defaults to the installed package's (:func:`kappamap.codedigest.analysis_digest`).
+    Snakemake reruns the analyses after a change of that code (a params trigger), but
+    only where its metadata (``.snakemake/``) knows the outputs: a phase map of records
+    from other code would mix two analyses silently.
+    """
+    digest = digest or analysis_digest()
+    stale = stale_analyses(records, digest)
+    if stale:
+        run_dir, recorded = stale[0]
+        raise StaleAnalysisError(
+            f"{len(stale)} of {len(records)} run records were analysed by other analysis code than the "
+            f"installed kappamap's ({digest}), for example {run_dir} (analysis code {recorded}). Snakemake "
+            f"reruns the analyses after a code change only where its metadata in .snakemake/ knows the "
+            f"outputs (not for results copied from elsewhere) and while --rerun-triggers includes params. "
+            f"Analyse them again, without LAMMPS: snakemake --forcerun analyse, with the options and "
+            f"--configfile of the sweep")
 
 
 def exclusion_reason(record: Mapping[str, Any]) -> str:
@@ -910,7 +949,8 @@ def write_partial(result_paths: list[str | Path], missing: Mapping[str, str], ou
     Parameters
     ----------
     result_paths : list of path
-        ``result.json`` of the finished runs.
+        ``result.json`` of the finished runs; those analysed by other analysis code
+        (:func:`stale_analyses`) are left out and named in the attribute ``stale_analyses``.
     missing : mapping of str to str
         Run id to the directory holding its logs, for every run that is missing.
     out_dir : path
@@ -924,7 +964,11 @@ def write_partial(result_paths: list[str | Path], missing: Mapping[str, str], ou
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     records = read_records(result_paths)
-    note = {"incomplete": "true", "missing_runs": json.dumps(dict(missing), sort_keys=True)}
+    # records of other analysis code stay out of the map (one analysis per map), named in it
+    stale = dict(stale_analyses(records, analysis_digest()))
+    records = [r for r in records if str(r.get("run_dir")) not in stale]
+    note = {"incomplete": "true", "missing_runs": json.dumps(dict(missing), sort_keys=True),
+            "stale_analyses": json.dumps(stale, sort_keys=True)}
     phase_map = build_phase_map(records, config=config)
     phase_map.attrs.update(note)
     summary = build_summary(records, fit_options=fit_options((config or {}).get("analysis")))
