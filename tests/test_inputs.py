@@ -259,12 +259,13 @@ def test_a_changed_template_changes_the_fingerprint(tmp_path):
 
 
 def test_the_python_physics_of_a_run_is_part_of_the_fingerprint(tmp_path):
-    """The wall force of FIRE and the random start are Python: a change moves the runs too."""
+    """The wall force of FIRE, the random start and the values given to the templates are Python:
+    a change moves the runs too; a change of the records and checks does not."""
     sim = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["simulation"]
     copy = tmp_path / "kappamap"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     assert set(imported_modules(SIMULATION_PHYSICS_ENTRY, copy)) >= {
-        "kappamap.driver", "kappamap.wall", "kappamap.placement", "kappamap.geometry"}
+        "kappamap.driver", "kappamap.wall", "kappamap.placement", "kappamap.geometry", "kappamap.protocol"}
     assert "kappamap.simulate" not in imported_modules(SIMULATION_PHYSICS_ENTRY, copy)  # records, checks
     digest = code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED)
     assert digest == simulation_physics_digest()
@@ -277,6 +278,18 @@ def test_the_python_physics_of_a_run_is_part_of_the_fingerprint(tmp_path):
     assert changed != simulation_physics_digest()
     assert protocol_id(sim, physics_code=changed) != protocol_id(sim)
     assert protocol_id(sim, physics_code=simulation_physics_digest()) == protocol_id(sim)
+    wall.write_text(wall.read_text().replace("\nSCALE = 2.0\n", ""))
+    assert code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED) == digest
+    protocol = copy / "protocol.py"  # which values the templates get: the inflated radius
+    text = protocol.read_text()
+    assert "return r_before * (1.0 + inflation / 100.0)" in text
+    protocol.write_text(text.replace("return r_before * (1.0 + inflation / 100.0)",
+                                     "return r_before * (1.0 + inflation / 50.0)"))
+    assert code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED) != digest
+    protocol.write_text(text)
+    simulate = copy / "simulate.py"  # the records and checks
+    simulate.write_text(simulate.read_text() + "\nRECORD_FORMAT = 2\n")
+    assert code_digest(SIMULATION_PHYSICS_ENTRY, copy, exclude=PHYSICS_EXCLUDED) == digest
 
 
 # ---------------------------------------------------------------- extra_points

@@ -416,7 +416,7 @@ def _register_pack(sub: argparse._SubParsersAction) -> None:
                     "stage.json into the directory of --record, and the record itself: parameters, seed, "
                     "protocol, LAMMPS version, the relaxation and the measured state.")
     p.add_argument("parameters",
-                   help="the packing as one JSON object with the fields of kappamap.simulate.PackParams: "
+                   help="the packing as one JSON object with the fields of kappamap.protocol.PackParams: "
                         "n_atoms, k_n [lj pressure], phi, drag_ratio, seed, and optionally the simulation "
                         "settings (gamma_n, protocol, fire, ...; their defaults otherwise)")
     p.add_argument("--record", required=True, help="output packing record (pack.json)")

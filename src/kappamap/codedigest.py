@@ -29,11 +29,13 @@ ANALYSIS_ENTRY = ("kappamap.analysis",)
 """Entry module of a per-run analysis (``kappamap analyse``)."""
 AGGREGATION_ENTRY = ("kappamap.phasemap", "kappamap.report")
 """Entry modules of the phase map, the summary and the report."""
-SIMULATION_PHYSICS_ENTRY = ("kappamap.driver", "kappamap.placement")
+SIMULATION_PHYSICS_ENTRY = ("kappamap.driver", "kappamap.placement", "kappamap.protocol")
 """Python modules that take part in the physics of a LAMMPS run: the driver, which attaches the
-Hertz wall force of FIRE (``kappamap.wall``), and the random start (with ``kappamap.geometry``:
-radii, masses, wall radius, time step rule).  Part of the protocol fingerprint
-(:func:`kappamap.sweep.protocol_id`); the records and checks of ``kappamap.simulate`` are not."""
+Hertz wall force of FIRE (``kappamap.wall``), the random start (with ``kappamap.geometry``:
+radii, masses, wall radius, time step rule) and the values passed to the templates
+(``kappamap.protocol``: derived parameters, each protocol's templates, the inflated radius).
+Part of the protocol fingerprint (:func:`kappamap.sweep.protocol_id`); the records and checks
+of ``kappamap.simulate`` are not."""
 PHYSICS_EXCLUDED = (PACKAGE,)
 """Left out of the physics digest: the package's ``__init__`` holds only its version, whose
 change alone must not run LAMMPS again."""

@@ -1,7 +1,7 @@
 """The simulation stage: build and relax a packing, inflate its centre sphere, relax again.
 
-Each function runs LAMMPS templates of ``kappamap/templates`` (package data)
-through :func:`kappamap.lammps.run_lammps`, with the relaxation of the chosen
+Each function runs LAMMPS templates of ``kappamap/templates`` (package data), with the
+values :mod:`kappamap.protocol` gives them, through :func:`kappamap.lammps.run_lammps`, with the relaxation of the chosen
 protocol (``"fire"`` or ``"damped-md"``), then measures the relaxed state from
 its full-precision dump (contacts, rattlers, pressures, health check) and
 returns a JSON-ready record.  Units are LAMMPS ``units lj`` throughout; with
@@ -11,10 +11,9 @@ the Hertz law k_n is in lj pressure, so P / k_n is dimensionless.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,27 +31,24 @@ from .contacts import (
     wall_pressure,
 )
 from .dump import Dump, read_dump
-from .geometry import (
-    MASS,
-    SMALL_RADIUS,
-    auto_timestep,
-    contact_damping_ratio,
-    drag_coefficient,
-    species_counts,
-    wall_radius,
-)
+from .geometry import SMALL_RADIUS, contact_damping_ratio, species_counts
 from .lammps import Launcher, LammpsRun, run_lammps
 from .placement import random_placement, write_start_data
+from .protocol import (  # noqa: F401  (PROTOCOLS, RELAX_SCRIPTS, FireSettings: re-exported)
+    PROTOCOLS,
+    RELAX_SCRIPTS,
+    START_BOX_MARGIN,
+    FireSettings,
+    PackParams,
+    inflated_radius,
+    inflation_inputs,
+    pack_inputs,
+    relax_limit,
+)
 from .sweep import TEMPLATES, templates_digest
 
 CENTRE_ID = 1
 """Atom id of the centre sphere in every packing."""
-
-PROTOCOLS = ("fire", "damped-md")
-"""Relaxation protocols: FIRE 2.0 minimisation, or damped Newtonian dynamics (the paper's)."""
-
-RELAX_SCRIPTS = {"fire": ("fire_wall.in", "relax_fire.in"), "damped-md": ("relax_damped-md.in",)}
-"""Templates of each protocol's relaxation, run after pack.in or inflate.in."""
 
 ISOSTATIC_CONTACT_NUMBER = 6
 """Z of an isostatic packing of frictionless spheres in 3D (2 d)."""
@@ -94,178 +90,6 @@ def jamming_check(pressure_wall: float, contact_number: float, force_tolerance: 
     residual_pressure = force_tolerance / (2.0 * SMALL_RADIUS) ** 2
     return bool(np.isfinite(contact_number) and np.isfinite(pressure_wall)
                 and pressure_wall > JAMMING_PRESSURE_FACTOR * residual_pressure)
-
-
-@dataclass(frozen=True)
-class FireSettings:
-    """Settings of LAMMPS ``min_style fire`` (FIRE 2.0), ``min_modify`` keywords.
-
-    Attributes
-    ----------
-    timestep_factor : float
-        Initial FIRE time step over sqrt(m / k_n) (dimensionless): FIRE's path is then the
-        same at every k_n, since the static equilibrium does not depend on k_n.
-    tmax : float
-        Largest time step over the initial one (dimensionless); LAMMPS's default 10 stalls here.
-    dmax : float
-        Largest displacement of a sphere in one iteration [lj length].
-    delaystep : int
-        Iterations after a restart before the time step may grow.
-    vdfmax : int
-        Consecutive iterations with P(t) < 0 after which LAMMPS stops (not converged).
-    integrator : str
-        ``eulerimplicit``, ``verlet``, ``leapfrog`` or ``eulerexplicit``.
-    max_iterations : int
-        Iteration limit of each FIRE relaxation; reaching it gives converged = false.
-    """
-
-    timestep_factor: float = 0.2236
-    tmax: float = 4.0
-    dmax: float = 0.1
-    delaystep: int = 20
-    vdfmax: int = 1_000_000
-    integrator: str = "eulerimplicit"
-    max_iterations: int = 2_000_000
-
-
-@dataclass(frozen=True)
-class PackParams:
-    """Parameters of one packing (a sweep point without its inflation).
-
-    Attributes
-    ----------
-    n_atoms : int
-        Spheres, the fixed centre included.
-    k_n : float
-        Hertz stiffness [lj pressure].
-    phi : float
-        Target packing fraction (dimensionless).
-    drag_ratio : float
-        Drag damping ratio zeta_drag = gamma_drag / (2 sqrt(m k_n)) (dimensionless).
-    seed : int
-        Seed of the random start.
-    gamma_n : float
-        Normal contact damping [1 / (lj time lj length)].
-    phi_start : float
-        Packing fraction of the random start (dimensionless).
-    compress_time : float
-        Duration of the wall compression [lj time].
-    timestep : float or None
-        Time step [lj time]; None applies :func:`kappamap.geometry.auto_timestep`.
-    force_tolerance : float
-        Convergence: largest force on a mobile sphere [lj force].
-    ke_tolerance : float
-        Convergence: kinetic energy per mobile sphere [lj energy].
-    max_steps : int
-        Step limit of each relaxation.
-    check_every : int
-        Steps between convergence checks.
-    health_tolerance : float
-        Largest accepted relative deviation of the pressure ratio (dimensionless).
-    protocol : str
-        Relaxation protocol, one of ``PROTOCOLS``.
-    fire : FireSettings
-        Settings of the FIRE protocol (a mapping is converted).
-    """
-
-    n_atoms: int
-    k_n: float
-    phi: float
-    drag_ratio: float
-    seed: int
-    gamma_n: float = 500.0
-    phi_start: float = 0.25
-    compress_time: float = 20.0
-    timestep: float | None = None
-    force_tolerance: float = 1e-7
-    ke_tolerance: float = 1e-14
-    max_steps: int = 2_000_000
-    check_every: int = 100
-    health_tolerance: float = 0.02
-    protocol: str = "fire"
-    fire: FireSettings = field(default_factory=FireSettings)
-
-    def __post_init__(self) -> None:
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
-        if isinstance(self.fire, Mapping):
-            object.__setattr__(self, "fire", FireSettings(**self.fire))
-
-    @classmethod
-    def from_config(cls, point: Mapping[str, Any], simulation: Mapping[str, Any]) -> PackParams:
-        """Parameters of one packing from a sweep point and the config's ``simulation`` section.
-
-        Parameters
-        ----------
-        point : mapping
-            ``n_atoms``, ``k_n``, ``phi``, ``drag_ratio``, ``seed`` (a row of the sweep table).
-        simulation : mapping
-            The validated ``simulation:`` section (schema defaults filled in).
-        """
-        fire_keys = {f.name for f in fields(FireSettings)}
-        return cls(
-            n_atoms=int(point["n_atoms"]), k_n=float(point["k_n"]), phi=float(point["phi"]),
-            drag_ratio=float(point["drag_ratio"]), seed=int(point["seed"]),
-            gamma_n=float(simulation["gamma_n"]), phi_start=float(simulation["phi_start"]),
-            compress_time=float(simulation["compress_time"]), timestep=simulation["timestep"],
-            force_tolerance=float(simulation["force_tolerance"]),
-            ke_tolerance=float(simulation["ke_tolerance"]),
-            max_steps=int(simulation["max_steps_pack"]), check_every=int(simulation["check_every"]),
-            health_tolerance=float(simulation["health_tolerance"]),
-            protocol=str(simulation["protocol"]),
-            fire=FireSettings(**{k: v for k, v in (simulation.get("fire") or {}).items() if k in fire_keys}),
-        )
-
-    @property
-    def r_start(self) -> float:
-        """Wall radius of the random start at ``phi_start`` [lj length]."""
-        return self.r_out * (self.phi / self.phi_start) ** (1.0 / 3.0)
-
-    @property
-    def r_out(self) -> float:
-        """Wall radius [lj length]."""
-        return wall_radius(self.n_atoms, self.phi)
-
-    @property
-    def dt(self) -> float:
-        """Time step actually used [lj time]."""
-        return self.timestep if self.timestep else auto_timestep(self.k_n, self.gamma_n)
-
-    @property
-    def fire_dt(self) -> float:
-        """Initial FIRE time step [lj time]: ``fire.timestep_factor * sqrt(m / k_n)``."""
-        return float(self.fire.timestep_factor) * math.sqrt(MASS / self.k_n)
-
-    @property
-    def gamma_drag(self) -> float:
-        """``fix viscous`` coefficient [lj mass / lj time]."""
-        return drag_coefficient(self.drag_ratio, self.k_n)
-
-
-def _common_variables(p: PackParams, out: Path, templates: Path, max_steps: int) -> dict[str, Any]:
-    variables: dict[str, Any] = {
-        "r_out": p.r_out, "k_n": float(p.k_n), "gamma_n": float(p.gamma_n),
-        "gamma_drag": p.gamma_drag, "dt": p.dt, "f_tol": float(p.force_tolerance),
-        "ke_tol": float(p.ke_tolerance), "max_steps": int(max_steps),
-        "check_every": int(p.check_every), "thermo_every": max(1000, 10 * int(p.check_every)),
-        "out": str(out), "kappamap_dir": str(templates),
-    }
-    if p.protocol == "fire":
-        variables.update({
-            "fire_dt": p.fire_dt, "fire_tmax": float(p.fire.tmax), "fire_dmax": float(p.fire.dmax),
-            "fire_delaystep": int(p.fire.delaystep), "fire_vdfmax": int(p.fire.vdfmax),
-            "fire_integrator": p.fire.integrator, "max_evals": 10 * int(max_steps),
-        })
-    return variables
-
-
-def _relax_steps(p: PackParams, md_steps: int) -> int:
-    """Step (MD) or iteration (FIRE) limit of one relaxation."""
-    return int(p.fire.max_iterations) if p.protocol == "fire" else int(md_steps)
-
-
-def _scripts(templates: Path, first: str, p: PackParams, last: tuple[str, ...]) -> list[Path]:
-    return [templates / name for name in (first, *RELAX_SCRIPTS[p.protocol], "report.in", *last)]
 
 
 def measure_state(dump: Dump, r_out: float, k_n: float, health_tolerance: float) -> dict[str, Any]:
@@ -416,14 +240,9 @@ def run_packing(p: PackParams, out: Path, log: Path, launcher: Launcher = Launch
     n_small, n_large = species_counts(p.n_atoms)
     start = time.perf_counter()
     positions, radii = random_placement(p.n_atoms, p.r_start, p.seed)
-    write_start_data(out / "start.data", positions, radii, half_box=p.r_start + 2.0)
+    write_start_data(out / "start.data", positions, radii, half_box=p.r_start + START_BOX_MARGIN)
     placement_seconds = time.perf_counter() - start
-    variables = {
-        "data": str(out / "start.data"), "r_start": p.r_start,
-        "compress_time": float(p.compress_time),
-        **_common_variables(p, out, templates, _relax_steps(p, p.max_steps)),
-    }
-    scripts = _scripts(templates, "pack.in", p, ("save.in",))
+    scripts, variables = pack_inputs(p, out, templates, out / "start.data")
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     relax["placement_seconds"] = placement_seconds
@@ -489,20 +308,13 @@ def run_inflation(pack_record: dict[str, Any], inflation: float, pack_dir: Path,
     p = PackParams(**pack_record["parameters"])
     if p.protocol == "fire" and max_iterations is not None:
         p = replace(p, fire=replace(p.fire, max_iterations=int(max_iterations)))
-    steps = _relax_steps(p, int(max_steps if max_steps is not None else p.max_steps))
+    steps = relax_limit(p, int(max_steps if max_steps is not None else p.max_steps))
     before = read_dump(Path(pack_dir) / "state.dump")
     r_in_before = float(before.atoms.loc[CENTRE_ID, "radius"])
-    r_in = r_in_before * (1.0 + inflation / 100.0)
-    variables = {
-        "data": str(Path(pack_dir) / "state.data"), "inflated_diameter": 2.0 * r_in,
-        **_common_variables(p, out, templates, steps),
-    }
-    scripts = _scripts(templates, "inflate.in", p, ())
-    resumed_after = None
-    if resume_from is not None:
-        resumed_after = _check_resume_state(Path(resume_from), before, r_in)
-        variables.update(resume_dump=str(resume_from), resume_step=resumed_after)
-        scripts.insert(1, templates / "resume.in")
+    r_in = inflated_radius(r_in_before, inflation)
+    resumed_after = None if resume_from is None else _check_resume_state(Path(resume_from), before, r_in)
+    scripts, variables = inflation_inputs(p, out, templates, Path(pack_dir) / "state.data", r_in, steps,
+                                          resume=None if resume_from is None else (Path(resume_from), resumed_after))
     run = run_lammps(launcher, scripts, variables, log, expect_atoms=p.n_atoms, r_out=p.r_out, k_n=p.k_n)
     relax = _stage_summary(out, run, "relax", launcher, p.protocol, p.n_atoms)
     relax["templates_digest"] = templates_digest(templates)

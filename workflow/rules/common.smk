@@ -13,7 +13,8 @@ from kappamap.cli import JsonOption, put_console_script_on_path
 from kappamap.codedigest import aggregation_digest, analysis_digest
 from kappamap.config import SCHEMA
 from kappamap.files import InputError
-from kappamap.simulate import TEMPLATES, PackParams, inflation_limit_kept, limits_kept
+from kappamap.protocol import PackParams
+from kappamap.simulate import TEMPLATES, inflation_limit_kept, limits_kept
 from kappamap.sweep import (
     PACK_KEYS,
     expected_seconds,
@@ -75,7 +76,7 @@ def _existing_record(path):
 
 
 def pack_params(wildcards):
-    """Packing parameters of one point (kappamap.simulate.PackParams), as stored in its record.
+    """Packing parameters of one point (kappamap.protocol.PackParams), as stored in its record.
 
     A packing that did not stop at its step limit keeps the limits it ran under
     (kappamap.simulate.limits_kept), so that a changed limit reruns only the packings
