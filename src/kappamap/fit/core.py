@@ -27,8 +27,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import chdtrc
-from scipy.stats import t as student_t
+# the Student t quantile from scipy.special (what scipy.stats.t.ppf calls): importing scipy.stats
+# cost 0.7 s of every 3 s analysis job
+from scipy.special import chdtrc, stdtrit
 
 from kappamap.fit.classify import DecisionRule, classify
 from kappamap.fit.covariance import COV_EIGEN_FLOOR, make_whiteners
@@ -454,7 +455,7 @@ def _jackknife_interval(res: FitResult, signed: NDArray[np.float64]) -> None:
     sd = math.sqrt((n - 1) / n * float(np.sum((signed - signed.mean()) ** 2)))
     res.kappa_jackknife_err = sd
     s_hat = math.copysign(res.kappa, res.kappa2)
-    half = float(student_t.ppf(0.5 + ONE_SIGMA / 2, n - 1)) * sd
+    half = float(stdtrit(n - 1, 0.5 + ONE_SIGMA / 2)) * sd
     res.set_kappa_interval(s_hat - half, s_hat + half, res.kappa_interval_at_bound)
     res.kappa_interval_method = "jackknife over seeds"
 
