@@ -104,6 +104,23 @@ def test_kappa_inf_interval_covers_the_truth_at_its_level(true_sigma, low, high)
     assert low <= covered / trials <= high
 
 
+@pytest.mark.parametrize("true_sigma", [0.04, 0.08])
+def test_kappa_inf_95_percent_interval_covers_at_its_level(true_sigma):
+    """The same synthetic curves on the five sizes of the size study (2000 to 42876): the 95 %
+    interval (docs/size-scaling.md quotes it beside the 68 % one) covers the truth at least at
+    its level, whether the errors are right or stated 2x too small (at 68 % the same curves
+    give 0.81 and 0.70)."""
+    rng = np.random.default_rng(7)
+    r = r_out_of(np.array([2000, 5000, 10000, 20000, 42876]), 0.647)
+    covered, trials = 0, 2000
+    for _ in range(trials):
+        kappa = 0.5 + 3.0 / r + rng.normal(0, true_sigma, r.size)
+        fit = fit_kappa_inf(r, kappa, kappa - 0.04, kappa + 0.04, level=0.95)
+        assert fit.level == 0.95
+        covered += fit.intercept_lo <= 0.5 <= fit.intercept_hi
+    assert covered / trials >= 0.94
+
+
 def test_size_scaling_separates_screening_from_a_size_set_anomaly():
     """Case 0 screens with kappa_inf = 0.7; case 1 has kappa r_out = 6 at every N (kappa_inf = 0)."""
     truth = {0: lambda r: 0.7 - 5.0 / r, 1: lambda r: 6.0 / r}
