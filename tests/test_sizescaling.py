@@ -109,7 +109,7 @@ def test_kappa_inf_95_percent_interval_covers_at_its_level(true_sigma):
     """The same synthetic curves on the five sizes of the size study (2000 to 42876): the 95 %
     interval (docs/size-scaling.md quotes it beside the 68 % one) covers the truth at least at
     its level, whether the errors are right or stated 2x too small (at 68 % the same curves
-    give 0.81 and 0.70)."""
+    give 0.82 and 0.71)."""
     rng = np.random.default_rng(7)
     r = r_out_of(np.array([2000, 5000, 10000, 20000, 42876]), 0.647)
     covered, trials = 0, 2000
@@ -149,6 +149,14 @@ def test_noisy_synthetic_summary_gives_an_interval_around_the_truth():
     assert float(c.kappa_fit_dof) == 2
     # delta_bic constant in N: zero slope, no spread
     assert float(c.delta_bic_slope) == pytest.approx(0.0, abs=1e-9)
+    # the 95 % interval beside the 68 % one: the same fit at that level, and wider
+    wide = fit_kappa_inf(c.r_out.values, c.kappa.values, c.kappa_lo.values, c.kappa_hi.values, level=0.95)
+    assert float(c.kappa_inf_lo_95) == pytest.approx(wide.intercept_lo, rel=1e-12)
+    assert float(c.kappa_inf_hi_95) == pytest.approx(wide.intercept_hi, rel=1e-12)
+    assert float(c.kappa_inf_lo_95) < float(c.kappa_inf_lo) and float(c.kappa_inf_hi) < float(c.kappa_inf_hi_95)
+    assert ds.kappa_inf_hi_95.attrs["confidence_level"] == 0.95 and ds.kappa_inf_hi.attrs["confidence_level"] == 0.68
+    assert ds.kappa_inf_hi_95.attrs["units"] == "1 / lj length"
+    assert float(c.delta_bic_slope_lo_95) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_two_sizes_are_not_extrapolated():
@@ -156,6 +164,7 @@ def test_two_sizes_are_not_extrapolated():
     ds = size_scaling(summary)
     c = ds.sel(k_n=2000.0, phi=0.647, drag_ratio=0.0035, inflation=10.0)
     assert np.isnan(float(c.kappa_inf)) and "fewer than 3" in str(c.fit_reason.values)
+    assert np.isnan(float(c.kappa_inf_lo_95)) and np.isnan(float(c.kappa_inf_hi_95))
 
 
 def test_a_summary_without_kappa2_intervals_is_refused_by_name():

@@ -263,7 +263,8 @@ def _cmd_size_scaling(args: argparse.Namespace) -> int:
     for coords in fitted_curves(ds):
         c = ds.sel(coords)
         print(f"{curve_label(coords)}: kappa_inf = {float(c.kappa_inf):.3g} "
-              f"[{float(c.kappa_inf_lo):.3g}, {float(c.kappa_inf_hi):.3g}] 1/lj length, "
+              f"[{float(c.kappa_inf_lo):.3g}, {float(c.kappa_inf_hi):.3g}] 1/lj length "
+              f"({args.level:g}; 0.95: [{float(c.kappa_inf_lo_95):.3g}, {float(c.kappa_inf_hi_95):.3g}]), "
               f"d(delta_bic)/d(ln N) = {float(c.delta_bic_slope):.3g} +- {float(c.delta_bic_slope_err):.2g}, "
               f"{int(c.n_sizes)} sizes")
 

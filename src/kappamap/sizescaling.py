@@ -246,7 +246,14 @@ _PER_CURVE = {
     "delta_bic_slope_lo": ("dimensionless", "lower end of the delta_bic_slope interval (Student t)"),
     "delta_bic_slope_hi": ("dimensionless", "upper end of the delta_bic_slope interval (Student t)"),
     "n_sizes": ("dimensionless", "sizes with a joint fit on the curve"),
+    "kappa_inf_lo_95": ("1 / lj length", "lower end of the 95 % kappa_inf interval (Student t)"),
+    "kappa_inf_hi_95": ("1 / lj length", "upper end of the 95 % kappa_inf interval (Student t)"),
+    "delta_bic_slope_lo_95": ("dimensionless", "lower end of the 95 % delta_bic_slope interval (Student t)"),
+    "delta_bic_slope_hi_95": ("dimensionless", "upper end of the 95 % delta_bic_slope interval (Student t)"),
 }
+
+#: the level of the second interval every curve gets beside ``level`` (a referee's usual one)
+WIDE_LEVEL = 0.95
 
 
 def _check(summary: xr.Dataset) -> None:
@@ -286,7 +293,10 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         ``n_seeds``.  Per curve: ``kappa_inf`` with ``kappa_inf_err``, ``kappa_inf_lo``,
         ``kappa_inf_hi``, ``finite_size_c``, the fit's chi2, dof and error scale,
         ``delta_bic_slope`` (per unit ln N) with its interval, ``n_sizes`` and
-        ``fit_reason``.  Units in each variable's ``units`` attribute.
+        ``fit_reason``; and the 95 % intervals of both fits (:data:`WIDE_LEVEL`:
+        ``kappa_inf_lo_95``, ``kappa_inf_hi_95``, ``delta_bic_slope_lo_95``,
+        ``delta_bic_slope_hi_95``), whatever ``level`` is.  Units in each variable's
+        ``units`` attribute, the level of each interval in its ``confidence_level``.
 
     Raises
     ------
@@ -326,9 +336,13 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         bfit = fit_line(np.log(n_atoms[ok]), per_size["delta_bic"][i][ok], None, level=level, min_points=min_sizes)
         reasons = [f"kappa_inf: {kfit.reason}" if kfit.reason else "",
                    f"delta_bic slope: {bfit.reason}" if bfit.reason else ""]
+        kwide = fit_kappa_inf(r_out[i], s[i], s_lo[i], s_hi[i], level=WIDE_LEVEL)
+        bwide = fit_line(np.log(n_atoms[ok]), per_size["delta_bic"][i][ok], None, level=WIDE_LEVEL,
+                         min_points=min_sizes)
         if kfit.n_points < min_sizes and not kfit.reason:
             reasons[0] = f"kappa_inf: {kfit.n_points} sizes, fewer than {min_sizes}"
             kfit = LineFit(level=level, n_points=kfit.n_points)
+            kwide = LineFit(level=WIDE_LEVEL, n_points=kfit.n_points)
         values = {
             "kappa_inf": kfit.intercept, "kappa_inf_err": kfit.intercept_err,
             "kappa_inf_lo": kfit.intercept_lo, "kappa_inf_hi": kfit.intercept_hi,
@@ -338,6 +352,8 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
             "delta_bic_slope": bfit.slope, "delta_bic_slope_err": bfit.slope_err,
             "delta_bic_slope_lo": bfit.slope_lo, "delta_bic_slope_hi": bfit.slope_hi,
             "n_sizes": int(ok.sum()), "fit_reason": "; ".join(filter(None, reasons)),
+            "kappa_inf_lo_95": kwide.intercept_lo, "kappa_inf_hi_95": kwide.intercept_hi,
+            "delta_bic_slope_lo_95": bwide.slope_lo, "delta_bic_slope_hi_95": bwide.slope_hi,
         }
         for name, value in values.items():
             per_curve[name].append(value)
@@ -353,6 +369,7 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
             ds[name].attrs.update(units=units, long_name=long_name)
     for name in ("kappa_inf_lo", "kappa_inf_hi", "delta_bic_slope_lo", "delta_bic_slope_hi"):
         ds[name].attrs["confidence_level"] = level
+        ds[f"{name}_95"].attrs["confidence_level"] = WIDE_LEVEL
     ds["response"].attrs = dict(summary["response"].attrs)
     ds["response"] = ds["response"].fillna(-1).astype(np.int8)
     ds["response"].encoding["_FillValue"] = np.int8(-1)
