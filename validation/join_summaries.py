@@ -25,12 +25,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from kappamap.phasemap import write_netcdf
+from kappamap.phasemap import ENSEMBLE_DIMS as POINT_DIMS, write_netcdf
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import command_line, git_commit, shown_path  # noqa: E402
 
-POINT_DIMS = ("n_atoms", "k_n", "phi", "drag_ratio", "inflation")
 #: attributes that say what kind of fit made a summary: two summaries that differ in one are not joined
 SAME_FIT = ("fit_radii", "ensemble_fit", "units_system")
 

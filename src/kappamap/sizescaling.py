@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -137,6 +137,19 @@ class LineFit:
     level: float = 0.68
     reason: str = ""
 
+    def at_level(self, level: float) -> LineFit:
+        """The same fit with its intervals at another confidence ``level`` (NaN stays NaN)."""
+        q = _quantile(level, self.dof)
+        return replace(self, level=level,
+                       intercept_lo=self.intercept - q * self.intercept_err,
+                       intercept_hi=self.intercept + q * self.intercept_err,
+                       slope_lo=self.slope - q * self.slope_err, slope_hi=self.slope + q * self.slope_err)
+
+
+def _quantile(level: float, dof: int) -> float:
+    """Two-sided quantile of an interval at ``level``: Student's t with ``dof``, normal when ``dof = 0``."""
+    return float(stats.t.ppf(0.5 + level / 2, dof)) if dof > 0 else float(stats.norm.ppf(0.5 + level / 2))
+
 
 def fit_line(x: ArrayLike, y: ArrayLike, sigma: ArrayLike | None = None, level: float = 0.68,
              min_points: int = MIN_SIZES) -> LineFit:
@@ -184,12 +197,9 @@ def fit_line(x: ArrayLike, y: ArrayLike, sigma: ArrayLike | None = None, level: 
         scale2 = 1.0
     out.error_scale = math.sqrt(scale2)
     err = np.sqrt(np.diag(cov) * scale2)
-    q = float(stats.t.ppf(0.5 + level / 2, out.dof)) if out.dof > 0 else float(stats.norm.ppf(0.5 + level / 2))
     out.intercept, out.slope = float(beta[0]), float(beta[1])
     out.intercept_err, out.slope_err = float(err[0]), float(err[1])
-    out.intercept_lo, out.intercept_hi = out.intercept - q * out.intercept_err, out.intercept + q * out.intercept_err
-    out.slope_lo, out.slope_hi = out.slope - q * out.slope_err, out.slope + q * out.slope_err
-    return out
+    return out.at_level(level)
 
 
 def fit_kappa_inf(r_out: ArrayLike, kappa: ArrayLike, kappa_lo: ArrayLike, kappa_hi: ArrayLike,
@@ -336,13 +346,10 @@ def size_scaling(summary: xr.Dataset, level: float = 0.68, min_sizes: int = MIN_
         bfit = fit_line(np.log(n_atoms[ok]), per_size["delta_bic"][i][ok], None, level=level, min_points=min_sizes)
         reasons = [f"kappa_inf: {kfit.reason}" if kfit.reason else "",
                    f"delta_bic slope: {bfit.reason}" if bfit.reason else ""]
-        kwide = fit_kappa_inf(r_out[i], s[i], s_lo[i], s_hi[i], level=WIDE_LEVEL)
-        bwide = fit_line(np.log(n_atoms[ok]), per_size["delta_bic"][i][ok], None, level=WIDE_LEVEL,
-                         min_points=min_sizes)
         if kfit.n_points < min_sizes and not kfit.reason:
             reasons[0] = f"kappa_inf: {kfit.n_points} sizes, fewer than {min_sizes}"
             kfit = LineFit(level=level, n_points=kfit.n_points)
-            kwide = LineFit(level=WIDE_LEVEL, n_points=kfit.n_points)
+        kwide, bwide = kfit.at_level(WIDE_LEVEL), bfit.at_level(WIDE_LEVEL)
         values = {
             "kappa_inf": kfit.intercept, "kappa_inf_err": kfit.intercept_err,
             "kappa_inf_lo": kfit.intercept_lo, "kappa_inf_hi": kfit.intercept_hi,
